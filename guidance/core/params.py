@@ -1,0 +1,143 @@
+"""Parameters of the LTM-APF law and the fixed-wing limits (spec section 4).
+
+[P] values come from the paper; the rest are the spec's proposed defaults (tunable; the
+acceptance thresholds of spec section 6 are not). Every mission file maps onto these.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+G0 = 9.80665  # m/s^2; the paper's "10 G" is 10 * G0 (spec D21)
+
+
+class Method(StrEnum):
+    """The three methods of the spec section 0."""
+
+    APF = "apf"  # conventional baseline: all k_p = 0 (w = 1), no Alg. 1, no extensions
+    LTM_LITERAL = "ltm-literal"  # the paper as printed: LTM weights + Alg. 1 boosting only
+    LTM_APF = "ltm-apf"  # default: LTM + the spec's extensions E1-E3
+
+
+class Plant(StrEnum):
+    """The two plants of the spec section 0."""
+
+    FW = "fw"  # fixed-wing unicycle, eqs 12-19 (what flies over MAVLink)
+    DI = "di"  # double integrator, eq 17 (where stalls are observable)
+
+
+class NavMode(StrEnum):
+    """Navigation reference of spec D5."""
+
+    MOVING = "moving"  # the gamma-point moves at v_ref toward the target, then stops
+    STATIC = "static"  # q_gamma = target from t = 0
+
+
+@dataclass(frozen=True, slots=True)
+class Limits:
+    """Fixed-wing constraints, eqs 18-19 (spec 1.7, D21)."""
+
+    r_min_m: float = 0.5  # [P] minimum turning radius
+    n_max_m_s2: float = 10.0 * G0  # [P] maximum overload, 10 G
+    v_min_m_s: float = 1.0
+    v_max_m_s: float = math.sqrt(0.5 * 10.0 * G0)  # eq 19 at v_max: sqrt(R_min n_max) = 7.00
+    w_max_rad_s: float = math.sqrt(0.5 * 10.0 * G0) / 0.5  # v_max / R_min = 14 rad/s
+    a_t_max_m_s2: float = 5.0  # |n_v| bound
+    a_di_m_s2: float = 20.0  # |u| bound of the DI plant
+
+    def __post_init__(self) -> None:
+        for name in ("r_min_m", "n_max_m_s2", "v_min_m_s", "v_max_m_s", "w_max_rad_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"Limits.{name} must be finite and > 0, got {value!r}")
+        if not self.v_min_m_s < self.v_max_m_s:
+            raise ValueError(
+                f"Limits: v_min_m_s ({self.v_min_m_s}) must be below v_max_m_s ({self.v_max_m_s})"
+            )
+        for name in ("a_t_max_m_s2", "a_di_m_s2"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"Limits.{name} must be finite and > 0, got {value!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class LawParams:
+    """Gains and constants of the LTM-APF law (spec 1.2-1.9 and section 4)."""
+
+    # LTM, eqs 3-7 and D6, D7, D11
+    delta: float = 0.45  # [P] distance-factor weight
+    k_p: tuple[float, float, float] = (0.3, 0.5, 0.1)  # [P] k_p1, k_p2, k_p3
+    k_p_boost: tuple[float, float, float] = (1.5, 2.0, 1.2)  # Alg. 1, each > 1
+    dr_max_m: float = 5.0  # detection range
+    ltm_normalize: bool = True  # D6: P in [0, 1]; False restores eq 7 as printed
+    p_floor: float = 0.05
+    w_cap: float = 20.0
+    tau_p_s: float = 0.2  # low-pass of P (D11)
+    # attraction, eq 8 and consensus of eq 20
+    k_a: float = 1.0
+    c1_alpha: float = 0.5
+    c2_alpha: float = 0.5
+    # repulsion, eqs 9-10 (C1 form, D12)
+    c1_beta: float = 1.0
+    c2_beta: float = 1.0
+    m_s_m: float = 0.25  # safety margin: d_lim = r + m_s
+    rho0_m: float = 2.0
+    b0_bar: float = 2.0
+    c0_m: float = 0.5
+    d_lim_u_m: float = 0.3
+    rho1_m: float = 0.9
+    b1_bar: float = 1.0
+    c1_m: float = 0.2
+    d_coll_u_m: float = 0.2  # inter-UAV collision distance (metrics)
+    # navigation, eq 20 u_gamma and D5, D22
+    c1_gamma: float = 1.0
+    c2_gamma: float = 2.0
+    v_ref_m_s: float = 2.5
+    r_goal_m: float = 0.5
+    nav_mode: NavMode = NavMode.MOVING
+    # Alg. 1 (windowed detector of spec 1.6; literal eq 11 for DI)
+    lambda_w_m: float = 0.3
+    t_w_s: float = 2.0
+    lambda_literal_m: float = 5e-4
+    literal_persist_steps: int = 50
+    t_esc_min_s: float = 1.0
+    t_esc_max_s: float = 15.0
+    # E1 avoidance episode
+    m_a_m: float = 0.25
+    l_b_m: float = 2.0
+    tie_tolerance: float = 0.02
+    f_dis: float = 0.1
+    extra: dict[str, float] = field(default_factory=dict)  # room for documented tuning knobs
+
+    def __post_init__(self) -> None:
+        positive = (
+            "dr_max_m",
+            "p_floor",
+            "w_cap",
+            "tau_p_s",
+            "rho0_m",
+            "b0_bar",
+            "c0_m",
+            "d_lim_u_m",
+            "rho1_m",
+            "b1_bar",
+            "c1_m",
+            "v_ref_m_s",
+            "r_goal_m",
+            "t_w_s",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"LawParams.{name} must be finite and > 0, got {value!r}")
+        if len(self.k_p) != 3 or len(self.k_p_boost) != 3:
+            raise ValueError("LawParams.k_p and k_p_boost must each have three entries")
+        if any(k <= 1.0 for k in self.k_p_boost):
+            raise ValueError(f"LawParams.k_p_boost must each be > 1 (Alg. 1), got {self.k_p_boost}")
+        if self.m_s_m + self.rho0_m > self.dr_max_m:
+            raise ValueError(
+                "LawParams: the repulsion domain must lie inside the detection range "
+                f"(m_s + rho0 = {self.m_s_m + self.rho0_m} > dr_max = {self.dr_max_m})"
+            )

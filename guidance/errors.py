@@ -1,0 +1,18 @@
+"""One exception root for the ground station; messages are built from their arguments."""
+
+from __future__ import annotations
+
+
+class GuidanceError(Exception):
+    """Root of every error the guidance package raises on purpose."""
+
+
+class MissionError(GuidanceError):
+    """A mission file is unreadable or invalid: names the file, the field and what was expected."""
+
+    def __init__(self, path: str, field: str, expected: str) -> None:
+        self.path = path
+        self.field = field
+        self.expected = expected
+        where = f"{path}: {field}" if field else path
+        super().__init__(f"{where}: {expected}")

@@ -1,0 +1,200 @@
+"""Vectorised plants and the obstacle world: fixed-wing (eqs 12-19) and double integrator (eq 17).
+
+Pure functions over explicit state and an explicit dt; the loop that owns time is elsewhere
+(the offline runner in `guidance.simulate`, the MAVLink server in `vehicle_sim.server`).
+Frame: x east, y north (ENU), heading psi counter-clockwise from east, SI units.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+G0 = 9.80665
+
+
+def wrap(angle: FloatArray) -> FloatArray:
+    """Map angles to (-pi, pi]."""
+    return np.asarray(np.pi - np.mod(np.pi - angle, 2.0 * np.pi), dtype=np.float64)
+
+
+@dataclass(frozen=True, slots=True)
+class AirframeLimits:
+    """Constraints of eqs 18-19 plus an altitude channel; defaults are the paper's (spec 4)."""
+
+    v_min_m_s: float = 1.0
+    v_max_m_s: float = math.sqrt(0.5 * 10.0 * G0)
+    w_max_rad_s: float = math.sqrt(0.5 * 10.0 * G0) / 0.5
+    r_min_m: float = 0.5
+    n_max_m_s2: float = 10.0 * G0
+    a_t_max_m_s2: float = 5.0
+    climb_max_m_s: float = 3.0
+    a_di_m_s2: float = 20.0
+    # inner-loop time constants of the simulated autopilot's heading / speed / altitude holds
+    tau_heading_s: float = 0.05
+    tau_speed_s: float = 0.05
+    tau_alt_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in self.__slots__:
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"AirframeLimits.{name} must be finite and > 0, got {value!r}")
+        if not self.v_min_m_s < self.v_max_m_s:
+            raise ValueError("AirframeLimits: v_min_m_s must be below v_max_m_s")
+
+    def turn_rate_limit(self, v: FloatArray) -> FloatArray:
+        """Eq 18: |psi_dot| <= min(w_max, v / R_min, n_max / v) (spec D21)."""
+        v_safe = np.maximum(v, 1e-9)
+        return np.minimum(
+            np.minimum(self.w_max_rad_s, v_safe / self.r_min_m), self.n_max_m_s2 / v_safe
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class PlantState:
+    """State of all N aircraft at time t (read-only arrays; step returns a new state)."""
+
+    t: float
+    q: FloatArray  # (N, 2) m
+    psi: FloatArray  # (N,) rad
+    v: FloatArray  # (N,) m/s, along-track speed (FW) or |p| (DI)
+    alt: FloatArray  # (N,) m above home
+    p: FloatArray  # (N, 2) m/s velocity
+
+    @staticmethod
+    def initial(
+        q: FloatArray, psi: FloatArray, v: FloatArray, alt: FloatArray | None = None, t: float = 0.0
+    ) -> PlantState:
+        q = np.array(q, dtype=np.float64).reshape(-1, 2)
+        psi = wrap(np.array(psi, dtype=np.float64).reshape(-1))
+        v = np.array(v, dtype=np.float64).reshape(-1)
+        alt_arr = np.zeros(q.shape[0]) if alt is None else np.array(alt, dtype=np.float64)
+        p = v[:, None] * np.stack((np.cos(psi), np.sin(psi)), axis=1)
+        return PlantState(t, q, psi, v, alt_arr.reshape(-1), p)
+
+    @property
+    def n(self) -> int:
+        return int(self.q.shape[0])
+
+
+def fw_step(
+    state: PlantState,
+    heading_cmd: FloatArray,
+    speed_cmd: FloatArray,
+    alt_cmd: FloatArray,
+    limits: AirframeLimits,
+    dt: float,
+    active: BoolArray | None = None,
+) -> PlantState:
+    """Eq 12 with constraints 18-19, semi-implicit Euler (spec 1.7), under a simulated inner loop.
+
+    The inner loop is what an autopilot's heading and airspeed holds do: a first-order
+    approach to the commanded heading and speed, saturated by the turn-rate limit
+    omega_lim(v) and the along-track acceleration limit. `active=False` rows are frozen
+    (not yet flying, or crashed).
+    """
+    if not dt > 0.0:
+        raise ValueError(f"fw_step: dt must be > 0, got {dt!r}")
+    turn = wrap(np.asarray(heading_cmd, dtype=np.float64) - state.psi)
+    w_lim = limits.turn_rate_limit(state.v)
+    omega = np.clip(turn / max(limits.tau_heading_s, dt), -w_lim, w_lim)
+    speed_target = np.clip(
+        np.asarray(speed_cmd, dtype=np.float64), limits.v_min_m_s, limits.v_max_m_s
+    )
+    accel = np.clip(
+        (speed_target - state.v) / max(limits.tau_speed_s, dt),
+        -limits.a_t_max_m_s2,
+        limits.a_t_max_m_s2,
+    )
+    v = np.clip(state.v + accel * dt, limits.v_min_m_s, limits.v_max_m_s)
+    psi = wrap(state.psi + omega * dt)
+    p = v[:, None] * np.stack((np.cos(psi), np.sin(psi)), axis=1)
+    q = state.q + p * dt
+    climb = np.clip(
+        (np.asarray(alt_cmd, dtype=np.float64) - state.alt) / max(limits.tau_alt_s, dt),
+        -limits.climb_max_m_s,
+        limits.climb_max_m_s,
+    )
+    alt = state.alt + climb * dt
+    if active is not None and not np.all(active):
+        keep = ~np.asarray(active, dtype=bool)
+        q[keep], psi[keep], v[keep], alt[keep] = (
+            state.q[keep],
+            state.psi[keep],
+            state.v[keep],
+            state.alt[keep],
+        )
+        p[keep] = state.p[keep]
+    return PlantState(state.t + dt, q, psi, v, alt, p)
+
+
+def di_step(
+    state: PlantState,
+    accel_cmd: FloatArray,
+    limits: AirframeLimits,
+    dt: float,
+    active: BoolArray | None = None,
+) -> PlantState:
+    """Eq 17, the double integrator: p += sat_{a_DI}(u) dt, |p| <= v_max, q += p dt (spec 1.7)."""
+    if not dt > 0.0:
+        raise ValueError(f"di_step: dt must be > 0, got {dt!r}")
+    u = np.asarray(accel_cmd, dtype=np.float64).reshape(-1, 2)
+    norm = np.sqrt(np.sum(u * u, axis=1))
+    u = u * np.minimum(1.0, limits.a_di_m_s2 / np.maximum(norm, 1e-12))[:, None]
+    p = state.p + u * dt
+    speed = np.sqrt(np.sum(p * p, axis=1))
+    p = p * np.minimum(1.0, limits.v_max_m_s / np.maximum(speed, 1e-12))[:, None]
+    if active is not None and not np.all(active):
+        p[~np.asarray(active, dtype=bool)] = 0.0
+    q = state.q + p * dt
+    speed = np.sqrt(np.sum(p * p, axis=1))
+    moving = speed > 1e-9
+    psi = np.where(moving, np.arctan2(p[:, 1], p[:, 0]), state.psi)
+    return replace(state, t=state.t + dt, q=q, p=p, v=speed, psi=psi)
+
+
+@dataclass(frozen=True, slots=True)
+class ObstacleField:
+    """Static disc obstacles: centres (M, 2) m and physical radii (M,) m."""
+
+    centre: FloatArray
+    radius: FloatArray
+
+    @staticmethod
+    def empty() -> ObstacleField:
+        return ObstacleField(np.zeros((0, 2)), np.zeros(0))
+
+
+@dataclass(frozen=True, slots=True)
+class Contacts:
+    """Contacts at one instant: aircraft-obstacle pairs (i, o) and aircraft pairs (i, j), i < j."""
+
+    obstacle: NDArray[np.intp]  # (K, 2)
+    aircraft: NDArray[np.intp]  # (L, 2)
+
+
+def contacts(q: FloatArray, obstacles: ObstacleField, aircraft_contact_m: float) -> Contacts:
+    """Collisions of eqs 21-22 in their operational form (spec section 2): z < r_o, s < d_coll."""
+    q = np.asarray(q, dtype=np.float64)
+    if obstacles.radius.size:
+        d = q[:, None, :] - obstacles.centre[None, :, :]
+        z2 = np.sum(d * d, axis=2)
+        hit_o = np.argwhere(z2 < obstacles.radius[None, :] ** 2)
+    else:
+        hit_o = np.zeros((0, 2), dtype=np.intp)
+    if q.shape[0] > 1:
+        dq = q[:, None, :] - q[None, :, :]
+        s2 = np.sum(dq * dq, axis=2)
+        iu = np.triu_indices(q.shape[0], k=1)
+        close = s2[iu] < aircraft_contact_m**2
+        hit_a = np.stack((iu[0][close], iu[1][close]), axis=1)
+    else:
+        hit_a = np.zeros((0, 2), dtype=np.intp)
+    return Contacts(hit_o.astype(np.intp), hit_a.astype(np.intp))
