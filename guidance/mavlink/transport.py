@@ -1,0 +1,508 @@
+"""Asyncio transports (datagram, stream, serial) around pymavlink's generated MAVLink 2 codec.
+
+No mavutil: each link owns explicit `MAVLink` codec objects, one encoder and one decoder per
+remote peer (a UDP address, a TCP connection, the serial line), so partial frames of two
+peers never mix. Whole datagrams / read chunks go to `parse_buffer`. Anything that is not a
+valid frame (garbage, truncated, bad CRC, unknown message id, bad or missing signature) is
+dropped and counted in `RxCounters`; nothing raises out of a protocol callback.
+
+Works on the default asyncio loop and on uvloop (the caller picks the loop).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import os
+import socket
+import sys
+import time
+from collections.abc import Callable, Hashable
+from dataclasses import dataclass
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from guidance.mavlink.errors import LinkError, NotConnected
+from guidance.mavlink.signing import SigningConfig, refresh_timestamp
+from guidance.mavlink.urls import ConnectionUrl
+
+__all__ = [
+    "Codec",
+    "Decoder",
+    "MavTransport",
+    "MessageSink",
+    "Peer",
+    "RxCounters",
+    "mavlink2",
+    "open_transport",
+]
+
+log = logging.getLogger(__name__)
+
+# A remote peer: ("host", port) for UDP, an int per accepted TCP connection, "stream" for
+# tcpout / serial. Hashable so it can key dictionaries.
+Peer = Hashable
+MessageSink = Callable[[Any, Peer], None]
+
+_BAD_DATA = mavlink2.MAVLINK_MSG_ID_BAD_DATA
+_UNKNOWN = mavlink2.MAVLINK_MSG_ID_UNKNOWN
+_SIGNED_FLAG = mavlink2.MAVLINK_IFLAG_SIGNED
+_V2_MARKER = mavlink2.PROTOCOL_MARKER_V2
+_READ_CHUNK = 65536
+
+
+@dataclass(slots=True)
+class RxCounters:
+    """What arrived and what was dropped, for one transport (all peers)."""
+
+    rx_messages: int = 0
+    rx_bytes: int = 0
+    bad_frames: int = 0  # bad CRC, bad length, undecodable payload, garbage runs
+    bad_bytes: int = 0  # bytes that were not part of a delivered message
+    truncated: int = 0  # datagrams ending in an incomplete frame
+    unknown_messages: int = 0  # valid frames of a message id the dialect does not know
+    signature_failures: int = 0  # signed frames whose signature / timestamp did not verify
+    unsigned_rejected: int = 0  # unsigned frames on a link that requires signing
+    tx_messages: int = 0
+    tx_bytes: int = 0
+    tx_errors: int = 0
+
+
+class Codec:
+    """One link's MAVLink 2 codec: the encoder (source ids, sequence, signing) and decoders."""
+
+    def __init__(
+        self, source_system: int, source_component: int, signing: SigningConfig | None = None
+    ) -> None:
+        if not 1 <= source_system <= 255 or not 0 <= source_component <= 255:
+            raise ValueError(
+                f"source_system must be 1..255 and source_component 0..255, got "
+                f"{source_system}, {source_component}"
+            )
+        self.source_system = source_system
+        self.source_component = source_component
+        self.signing = signing
+        self._encoder = mavlink2.MAVLink(None, source_system, source_component)
+        if signing is not None:
+            signing.apply(self._encoder, outgoing=True)
+
+    def encode(self, msg: Any) -> bytes:
+        """Pack one message as a MAVLink 2 frame (signed if configured); advances the sequence."""
+        mav = self._encoder
+        if mav.signing.sign_outgoing:
+            refresh_timestamp(mav)
+        frame: bytes = msg.pack(mav)
+        mav.seq = (mav.seq + 1) % 256
+        return frame
+
+    def decoder(self, counters: RxCounters) -> Decoder:
+        """A fresh decoder for one peer, counting into `counters`."""
+        return Decoder(self, counters)
+
+
+class Decoder:
+    """Decodes one peer's byte stream; drops and counts whatever is not a valid message."""
+
+    def __init__(self, codec: Codec, counters: RxCounters) -> None:
+        self._mav = mavlink2.MAVLink(None, codec.source_system, codec.source_component)
+        self._mav.robust_parsing = True  # bad data comes back as BAD_DATA, never raises
+        self._signing = codec.signing
+        if codec.signing is not None:
+            codec.signing.apply(self._mav, outgoing=False)
+        self._counters = counters
+
+    def feed(self, data: bytes, *, datagram: bool) -> list[Any]:
+        """Parse a whole datagram or read chunk; return the valid messages in it."""
+        c = self._counters
+        c.rx_bytes += len(data)
+        mav = self._mav
+        if self._signing is not None:
+            # lets pymavlink judge a new stream's timestamp against the present
+            refresh_timestamp(mav)
+        try:
+            parsed = mav.parse_buffer(data)
+        except Exception as e:  # robust parsing should not raise; never let a peer kill us
+            log.debug("parser raised %r; resetting", e)
+            c.bad_frames += 1
+            c.bad_bytes += len(data)
+            self._reset()
+            return []
+        out: list[Any] = []
+        for m in parsed or ():
+            mid = m.get_msgId()
+            if mid == _BAD_DATA:
+                self._count_bad(m)
+            elif mid == _UNKNOWN:
+                c.unknown_messages += 1
+                c.bad_bytes += len(m.get_msgbuf())
+            else:
+                out.append(m)
+        if datagram and mav.buf_len() > 0:
+            # A datagram carries whole frames; a tail is a truncated frame, not the start of
+            # the next datagram's. Drop it so it cannot corrupt the next one.
+            c.truncated += 1
+            c.bad_bytes += mav.buf_len()
+            self._reset()
+        c.rx_messages += len(out)
+        return out
+
+    def _count_bad(self, m: Any) -> None:
+        c = self._counters
+        data = bytes(m.data)
+        c.bad_bytes += len(data)
+        if "signature" in str(m.reason):
+            if len(data) > 2 and data[0] == _V2_MARKER and data[2] & _SIGNED_FLAG:
+                c.signature_failures += 1
+            else:
+                c.unsigned_rejected += 1
+        else:
+            c.bad_frames += 1
+
+    def _reset(self) -> None:
+        mav = self._mav
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        mav.have_prefix_error = False
+
+
+class MavTransport:
+    """Base of the transports: peers, decoders per peer, send to one peer or all."""
+
+    datagram = False
+
+    def __init__(self, url: ConnectionUrl, codec: Codec, sink: MessageSink) -> None:
+        self.url = url
+        self.codec = codec
+        self.counters = RxCounters()
+        self._sink = sink
+        self._decoders: dict[Peer, Decoder] = {}
+        self._closed = False
+        self.on_peer_lost: Callable[[Peer], None] | None = None
+
+    # -- receive ------------------------------------------------------------------------
+    def _receive(self, data: bytes, peer: Peer) -> None:
+        dec = self._decoders.get(peer)
+        if dec is None:
+            dec = self._decoders[peer] = self.codec.decoder(self.counters)
+        for m in dec.feed(data, datagram=self.datagram):
+            try:
+                self._sink(m, peer)
+            except Exception:  # a consumer's bug must not stop the receive path
+                log.exception("%s: message sink raised", self.url)
+
+    def _forget(self, peer: Peer) -> None:
+        self._decoders.pop(peer, None)
+        if self.on_peer_lost is not None:
+            self.on_peer_lost(peer)
+
+    # -- send ---------------------------------------------------------------------------
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    @property
+    def peers(self) -> list[Peer]:
+        """The peers a broadcast goes to."""
+        raise NotImplementedError
+
+    def send_bytes(self, frame: bytes, peer: Peer | None = None) -> None:
+        """Write one frame to `peer`, or to every peer when None; raise NotConnected."""
+        if self._closed:
+            raise NotConnected(str(self.url), "the link is closed")
+        targets = self.peers if peer is None else [peer]
+        for p in targets:
+            try:
+                self._write(frame, p)
+            except NotConnected:
+                raise
+            except OSError as e:
+                self.counters.tx_errors += 1
+                raise NotConnected(str(self.url), f"write failed: {e}") from None
+            self.counters.tx_messages += 1
+            self.counters.tx_bytes += len(frame)
+
+    def _write(self, frame: bytes, peer: Peer) -> None:
+        raise NotImplementedError
+
+    async def start(self) -> None:
+        raise NotImplementedError
+
+    async def close(self) -> None:
+        self._closed = True
+
+    @property
+    def local_address(self) -> tuple[str, int] | None:
+        """The bound (host, port) of a socket transport, None for serial."""
+        return None
+
+
+# ---- UDP ------------------------------------------------------------------------------
+
+
+class _DatagramProtocol(asyncio.DatagramProtocol):
+    def __init__(self, owner: DatagramTransport) -> None:
+        self.owner = owner
+
+    def datagram_received(self, data: bytes, addr: tuple[str | Any, int]) -> None:
+        self.owner._receive(data, (addr[0], addr[1]))
+
+    def error_received(self, exc: Exception) -> None:
+        # ICMP port unreachable etc. (the peer is not up yet): counted, not fatal
+        self.owner.counters.tx_errors += 1
+        log.debug("%s: %r", self.owner.url, exc)
+
+
+class DatagramTransport(MavTransport):
+    """udpin: bind, reply to whoever talked (per address); udpout: send to a fixed address."""
+
+    datagram = True
+
+    def __init__(self, url: ConnectionUrl, codec: Codec, sink: MessageSink) -> None:
+        super().__init__(url, codec, sink)
+        self._transport: asyncio.DatagramTransport | None = None
+        self._remote: tuple[str, int] | None = None
+        self._heard: dict[Peer, None] = {}  # insertion-ordered set of addresses heard
+
+    async def start(self) -> None:
+        loop = asyncio.get_running_loop()
+        host, port = self.url.host or "0.0.0.0", self.url.port or 0
+        try:
+            if self.url.scheme == "udpin":
+                family = socket.AF_INET6 if ":" in host else socket.AF_INET
+                transport, _ = await loop.create_datagram_endpoint(
+                    lambda: _DatagramProtocol(self), local_addr=(host, port), family=family
+                )
+            else:
+                infos = await loop.getaddrinfo(host, port, type=socket.SOCK_DGRAM)
+                family, _, _, _, sockaddr = infos[0]
+                self._remote = (str(sockaddr[0]), int(sockaddr[1]))
+                any_host = "::" if family == socket.AF_INET6 else "0.0.0.0"
+                transport, _ = await loop.create_datagram_endpoint(
+                    lambda: _DatagramProtocol(self), local_addr=(any_host, 0), family=family
+                )
+        except OSError as e:
+            raise LinkError(f"{self.url}: cannot open: {e}") from None
+        self._transport = transport
+
+    def _receive(self, data: bytes, peer: Peer) -> None:
+        if peer not in self._heard:
+            self._heard[peer] = None
+        super()._receive(data, peer)
+
+    @property
+    def peers(self) -> list[Peer]:
+        if self._remote is not None:
+            return [self._remote]
+        return list(self._heard)
+
+    def _write(self, frame: bytes, peer: Peer) -> None:
+        if self._transport is None:
+            raise NotConnected(str(self.url), "not started")
+        assert isinstance(peer, tuple)
+        self._transport.sendto(frame, peer)
+
+    async def close(self) -> None:
+        await super().close()
+        if self._transport is not None:
+            self._transport.close()
+
+    @property
+    def local_address(self) -> tuple[str, int] | None:
+        if self._transport is None:
+            return None
+        name = self._transport.get_extra_info("sockname")
+        return (str(name[0]), int(name[1]))
+
+
+# ---- TCP ------------------------------------------------------------------------------
+
+
+class _StreamProtocol(asyncio.Protocol):
+    def __init__(self, owner: StreamTransport, peer: Peer) -> None:
+        self.owner = owner
+        self.peer = peer
+        self.transport: asyncio.Transport | None = None
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        assert isinstance(transport, asyncio.Transport)
+        self.transport = transport
+        self.owner._connections[self.peer] = self
+
+    def data_received(self, data: bytes) -> None:
+        self.owner._receive(data, self.peer)
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self.owner._connections.pop(self.peer, None)
+        self.owner._forget(self.peer)
+        if self.owner.url.scheme == "tcpout":
+            # reconnecting is the caller's job: the link reports itself closed
+            self.owner._closed = True
+
+
+class StreamTransport(MavTransport):
+    """tcpin: a server, one peer per accepted connection; tcpout: a client (no reconnect)."""
+
+    def __init__(self, url: ConnectionUrl, codec: Codec, sink: MessageSink) -> None:
+        super().__init__(url, codec, sink)
+        self._connections: dict[Peer, _StreamProtocol] = {}
+        self._server: asyncio.Server | None = None
+        self._next_id = 0
+
+    def _new_protocol(self) -> _StreamProtocol:
+        self._next_id += 1
+        return _StreamProtocol(self, self._next_id)
+
+    async def start(self) -> None:
+        loop = asyncio.get_running_loop()
+        host, port = self.url.host or "0.0.0.0", self.url.port or 0
+        try:
+            if self.url.scheme == "tcpin":
+                self._server = await loop.create_server(self._new_protocol, host, port)
+            else:
+                await loop.create_connection(lambda: _StreamProtocol(self, "stream"), host, port)
+        except OSError as e:
+            raise LinkError(f"{self.url}: cannot open: {e}") from None
+
+    @property
+    def peers(self) -> list[Peer]:
+        return list(self._connections)
+
+    def _write(self, frame: bytes, peer: Peer) -> None:
+        proto = self._connections.get(peer)
+        if proto is None or proto.transport is None or proto.transport.is_closing():
+            raise NotConnected(str(self.url), f"no open connection to {peer!r}")
+        proto.transport.write(frame)
+
+    async def close(self) -> None:
+        await super().close()
+        for proto in list(self._connections.values()):
+            if proto.transport is not None:
+                proto.transport.close()
+        if self._server is not None:
+            self._server.close()
+            await self._server.wait_closed()
+
+    @property
+    def local_address(self) -> tuple[str, int] | None:
+        if self._server is not None and self._server.sockets:
+            name = self._server.sockets[0].getsockname()
+            return (str(name[0]), int(name[1]))
+        for proto in self._connections.values():
+            if proto.transport is not None:
+                name = proto.transport.get_extra_info("sockname")
+                return (str(name[0]), int(name[1]))
+        return None
+
+
+# ---- serial ---------------------------------------------------------------------------
+
+
+class SerialTransport(MavTransport):
+    """A serial line (pyserial opens and configures it; the loop watches its fd, POSIX only)."""
+
+    _PEER = "stream"
+
+    def __init__(self, url: ConnectionUrl, codec: Codec, sink: MessageSink) -> None:
+        super().__init__(url, codec, sink)
+        self._serial: Any = None
+        self._fd = -1
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._pending = bytearray()
+
+    async def start(self) -> None:
+        if sys.platform == "win32":
+            raise LinkError(f"{self.url}: serial links need a POSIX event loop")
+        import serial  # pyserial
+
+        try:
+            self._serial = serial.Serial(
+                self.url.device, self.url.baud, timeout=0, write_timeout=0, exclusive=True
+            )
+        except (OSError, serial.SerialException) as e:
+            raise LinkError(f"{self.url}: cannot open: {e}") from None
+        self._fd = self._serial.fileno()
+        os.set_blocking(self._fd, False)
+        self._loop = asyncio.get_running_loop()
+        self._loop.add_reader(self._fd, self._on_readable)
+
+    def _on_readable(self) -> None:
+        try:
+            data = os.read(self._fd, _READ_CHUNK)
+        except BlockingIOError:
+            return
+        except OSError as e:
+            log.warning("%s: read failed: %s; closing", self.url, e)
+            self._shutdown()
+            return
+        if not data:  # the other side of a pty went away
+            self._shutdown()
+            return
+        self._receive(data, self._PEER)
+
+    def _on_writable(self) -> None:
+        try:
+            n = os.write(self._fd, self._pending)
+        except BlockingIOError:
+            return
+        except OSError as e:
+            log.warning("%s: write failed: %s; closing", self.url, e)
+            self._shutdown()
+            return
+        del self._pending[:n]
+        if not self._pending and self._loop is not None:
+            self._loop.remove_writer(self._fd)
+
+    @property
+    def peers(self) -> list[Peer]:
+        return [self._PEER]
+
+    def _write(self, frame: bytes, peer: Peer) -> None:
+        if self._fd < 0:
+            raise NotConnected(str(self.url), "not open")
+        if self._pending:  # keep order behind what is already queued
+            self._pending += frame
+            return
+        try:
+            n = os.write(self._fd, frame)
+        except BlockingIOError:
+            n = 0
+        if n < len(frame):
+            self._pending += frame[n:]
+            assert self._loop is not None
+            self._loop.add_writer(self._fd, self._on_writable)
+
+    def _shutdown(self) -> None:
+        self._closed = True
+        if self._fd >= 0 and self._loop is not None:
+            self._loop.remove_reader(self._fd)
+            self._loop.remove_writer(self._fd)
+        if self._serial is not None:
+            with contextlib.suppress(OSError):
+                self._serial.close()
+        self._fd = -1
+        self._forget(self._PEER)
+
+    async def close(self) -> None:
+        await super().close()
+        if self._fd >= 0:
+            # give queued bytes one last chance, without blocking
+            if self._pending:
+                self._on_writable()
+            self._shutdown()
+
+
+def open_transport(url: ConnectionUrl, codec: Codec, sink: MessageSink) -> MavTransport:
+    """The transport for a URL (not started: `await transport.start()`)."""
+    if url.scheme in ("udpin", "udpout"):
+        return DatagramTransport(url, codec, sink)
+    if url.scheme in ("tcpin", "tcpout"):
+        return StreamTransport(url, codec, sink)
+    return SerialTransport(url, codec, sink)
+
+
+def wall_time_us() -> int:
+    """Unix time in microseconds (the tlog timestamp)."""
+    return time.time_ns() // 1000
