@@ -499,16 +499,22 @@ class Mission(_Model):
                 return a
         raise KeyError(aircraft_id)
 
-    def law_params(self) -> LawParams:
+    def law_params(self, navigation: NavMode | None = None) -> LawParams:
         """The mission's LawParams: defaults, the `params:` overrides, the navigation mode."""
-        return LawParams(**self.params, nav_mode=self.navigation)
+        nav = navigation if navigation is not None else self.navigation
+        return LawParams(**self.params, nav_mode=nav)
 
     def obstacle_ids(self) -> list[str]:
         """Ids of the obstacles the service knows (not the simulator's extra ones)."""
         return [o.id for o in self.obstacles]
 
-    def to_scenario(self, method: Method | None = None, plant: Plant | None = None) -> Scenario:
-        """The core's frozen Scenario; `method` / `plant` override the file's."""
+    def to_scenario(
+        self,
+        method: Method | None = None,
+        plant: Plant | None = None,
+        navigation: NavMode | None = None,
+    ) -> Scenario:
+        """The core's frozen Scenario; `method`, `plant`, `navigation` override the file's."""
         ids = self.ids
         n = len(ids)
         index = {a: k for k, a in enumerate(ids)}
@@ -551,7 +557,7 @@ class Mission(_Model):
             start=start,
             method=method if method is not None else self.method,
             plant=plant if plant is not None else self.plant,
-            params=self.law_params(),
+            params=self.law_params(navigation),
             limits=self.limits.to_limits(),
             control_rate_hz=self.control_rate_hz,
             physics_dt_s=self.sim.physics_dt_s,

@@ -364,6 +364,7 @@ def test_overrides_and_params(tmp_path: Path) -> None:
 def test_static_navigation(tmp_path: Path) -> None:
     m = load_mission(variant(tmp_path, "navigation: moving", "navigation: static"))
     assert m.to_scenario().params.nav_mode is NavMode.STATIC
+    assert m.to_scenario(navigation=NavMode.MOVING).params.nav_mode is NavMode.MOVING
 
 
 def test_mission_without_sim_start_cannot_be_simulated(tmp_path: Path) -> None:
