@@ -1,0 +1,365 @@
+"""The fixed-wing avoidance strategy: Situations 1-3, Algorithm 2, realised by the episode E1.
+
+Spec 1.8 (gap feasibility, limit incident angles theta_1/theta_2 via kappa, dead-end test D18,
+the theta_3 vs theta_4 tie rule with an exact tie going CCW) and E1 (look-ahead, candidate
+passages, sub-goals, latched side). Vectorised over candidate rows; no loop over pairs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from guidance.core.kinematics import wrap
+from guidance.core.light_transmission import DENSE_PAIR_LIMIT, TWO_PI, Pairs, cone
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+BoolArray = NDArray[np.bool_]
+
+EXACT_TIE_RAD = 1e-6  # angles closer than this are an exact tie: CCW (left) wins (spec 1.8)
+KIND_GAP = 0
+KIND_OPEN = 1
+
+
+def _norm(v: FloatArray) -> FloatArray:
+    return np.asarray(np.sqrt(v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1]), dtype=np.float64)
+
+
+def segment_point_distance(p0: FloatArray, p1: FloatArray, c: FloatArray) -> FloatArray:
+    """Distance from points c to segments [p0, p1] (row-wise broadcast)."""
+    seg = p1 - p0
+    seg2 = np.maximum(seg[..., 0] ** 2 + seg[..., 1] ** 2, 1e-24)
+    w = c - p0
+    t = np.clip((w[..., 0] * seg[..., 0] + w[..., 1] * seg[..., 1]) / seg2, 0.0, 1.0)
+    foot = p0 + t[..., None] * seg - c
+    return _norm(foot)
+
+
+def segment_circle_hits(
+    p0: FloatArray, p1: FloatArray, centre: FloatArray, radius: FloatArray
+) -> tuple[IntArray, IntArray]:
+    """Pairs (segment s, circle o) with dist(circle centre, segment s) < radius_o (culled)."""
+    c_n, m = p0.shape[0], centre.shape[0]
+    if c_n == 0 or m == 0:
+        empty = np.zeros(0, dtype=np.intp)
+        return empty, empty.copy()
+    if c_n * m <= DENSE_PAIR_LIMIT:
+        dist = segment_point_distance(p0[:, None, :], p1[:, None, :], centre[None, :, :])
+        ss, oo = np.nonzero(dist < radius[None, :])
+        return ss.astype(np.intp), oo.astype(np.intp)
+    mid = 0.5 * (p0 + p1)
+    reach = 0.5 * _norm(p1 - p0) + float(np.max(radius))
+    lists = cKDTree(centre).query_ball_point(mid, reach, return_sorted=False)
+    lens = np.fromiter((len(x) for x in lists), dtype=np.intp, count=c_n)
+    if lens.sum() == 0:
+        empty = np.zeros(0, dtype=np.intp)
+        return empty, empty.copy()
+    ss = np.repeat(np.arange(c_n, dtype=np.intp), lens)
+    oo = np.concatenate([np.asarray(x, dtype=np.intp) for x in lists if len(x)])
+    dist = segment_point_distance(p0[ss], p1[ss], centre[oo])
+    keep = dist < radius[oo]
+    return ss[keep], oo[keep]
+
+
+@dataclass(frozen=True, slots=True)
+class Gap:
+    """Spec 1.8 geometry of the gaps between obstacles a and b, one row per gap."""
+
+    width: FloatArray  # g = d' between the limit circles
+    mid: FloatArray  # M
+    e_ab: FloatArray  # unit a -> b
+    normal: FloatArray  # n, oriented so that n . (M - q) > 0
+    theta: FloatArray  # incidence of the line q -> M, > 0 tilted toward b
+
+
+def gap_geometry(
+    q: FloatArray, ca: FloatArray, cb: FloatArray, da: FloatArray, db: FloatArray
+) -> Gap:
+    """Spec 1.8: g = |c_b - c_a| - d_a - d_b, M, normal n and incidence theta of q -> M."""
+    ab = cb - ca
+    dist = np.maximum(_norm(ab), 1e-12)
+    e_ab = ab / dist[:, None]
+    width = dist - da - db
+    mid = ca + (da + 0.5 * width)[:, None] * e_ab
+    normal = np.stack((-e_ab[:, 1], e_ab[:, 0]), axis=1)
+    to_mid = mid - q
+    flip = np.sum(normal * to_mid, axis=1) < 0.0
+    normal = np.where(flip[:, None], -normal, normal)
+    h = to_mid / np.maximum(_norm(to_mid), 1e-12)[:, None]
+    theta = np.arctan2(np.sum(h * e_ab, axis=1), np.sum(h * normal, axis=1))
+    return Gap(width, mid, e_ab, normal, theta)
+
+
+def kappa(ell: FloatArray, d: FloatArray, r_min_m: float) -> FloatArray:
+    """Situation 2 [R]: cos(theta) >= kappa = (2Rd - l^2 - 2ld) / (2R(l + d))."""
+    ell = np.asarray(ell, dtype=np.float64)
+    d = np.asarray(d, dtype=np.float64)
+    if np.any(ell + d <= 0.0) or not r_min_m > 0.0:
+        raise ValueError("kappa: need l + d > 0 and R_min > 0")
+    return np.asarray(
+        (2.0 * r_min_m * d - ell * ell - 2.0 * ell * d) / (2.0 * r_min_m * (ell + d)),
+        dtype=np.float64,
+    )
+
+
+def incidence_limits(
+    width: FloatArray, da: FloatArray, db: FloatArray, r_min_m: float
+) -> tuple[FloatArray, FloatArray]:
+    """Situation 2: theta_1 = arccos(clip(kappa_b)), theta_2 = -arccos(clip(kappa_a)), l = g/2."""
+    ell = np.maximum(0.5 * np.asarray(width, dtype=np.float64), 0.0)
+    theta1 = np.arccos(np.clip(kappa(ell, db, r_min_m), -1.0, 1.0))
+    theta2 = -np.arccos(np.clip(kappa(ell, da, r_min_m), -1.0, 1.0))
+    return theta1, theta2
+
+
+def dead_end(
+    gap: Gap,
+    a: IntArray,
+    b: IntArray,
+    centre: FloatArray,
+    d_lim: FloatArray,
+    l_b_m: float,
+) -> BoolArray:
+    """D18 (Fig. 2): the segment [M, M + L_b n] meets a limit circle other than a's and b's."""
+    ss, oo = segment_circle_hits(gap.mid, gap.mid + l_b_m * gap.normal, centre, d_lim)
+    other = (oo != a[ss]) & (oo != b[ss])
+    return np.bincount(ss[other], minlength=gap.mid.shape[0]) > 0
+
+
+def gap_admissible(
+    q: FloatArray,
+    a: IntArray,
+    b: IntArray,
+    centre: FloatArray,
+    d_lim: FloatArray,
+    r_min_m: float,
+    l_b_m: float,
+) -> tuple[BoolArray, Gap]:
+    """Algorithm 2 / Situations 1-2 + D18: g > 0, theta in [theta_2, theta_1], no dead end.
+
+    Situation 1 (g > 2 R_min) needs no special case: there kappa < 0, so every forward
+    incidence passes (spec 1.8 check). Evaluated at B = M with the incidence of q -> M (D17).
+    """
+    da, db = d_lim[a], d_lim[b]
+    gap = gap_geometry(q, centre[a], centre[b], da, db)
+    theta1, theta2 = incidence_limits(gap.width, da, db, r_min_m)
+    ok = (gap.width > 0.0) & (gap.theta <= theta1) & (gap.theta >= theta2)
+    ok &= ~dead_end(gap, a, b, centre, d_lim, l_b_m)
+    return ok, gap
+
+
+def look_ahead_blocked(
+    q: FloatArray,
+    goal: FloatArray,
+    pairs: Pairs,
+    centre: FloatArray,
+    r_av: FloatArray,
+    dr_max_m: float,
+) -> BoolArray:
+    """E1 trigger: the look-ahead toward g_i meets a detected avoidance disc not holding g_i."""
+    n = q.shape[0]
+    if pairs.k == 0:
+        return np.zeros(n, dtype=bool)
+    to_goal = goal - q
+    dist = np.maximum(_norm(to_goal), 1e-12)
+    end = q + np.minimum(1.0, dr_max_m / dist)[:, None] * to_goal
+    c = centre[pairs.o]
+    hit = segment_point_distance(q[pairs.i], end[pairs.i], c) < r_av[pairs.o]
+    hit &= _norm(goal[pairs.i] - c) > r_av[pairs.o]
+    return np.bincount(pairs.i[hit], minlength=n) > 0
+
+
+@dataclass(frozen=True, slots=True)
+class Candidates:
+    """E1 candidate passages, one row each, sorted by aircraft."""
+
+    aircraft: IntArray
+    kind: IntArray  # KIND_GAP or KIND_OPEN
+    direction: FloatArray  # absolute bearing (the gap midpoint, or the open sector's edge)
+    p: FloatArray  # transmission P_k
+    subgoal: FloatArray  # (C, 2)
+    admissible: BoolArray
+    width: FloatArray  # |S_k|
+
+
+def _linear_sectors(
+    i: IntArray, lo: FloatArray, hi: FloatArray, fov: float
+) -> tuple[IntArray, IntArray, IntArray, FloatArray, FloatArray, IntArray]:
+    """Free sectors of [-fov, fov] left by intervals [lo, hi] per aircraft (sorted, merged).
+
+    Returns per sector: aircraft, lower bounding interval (-1 = FOV edge), upper bounding
+    interval (-1 = FOV edge), sector start, sector end, kind. Interval indices refer to the
+    arrays given.
+    """
+    order = np.lexsort((lo, i))
+    i_s, lo_s, hi_s = i[order], lo[order], hi[order]
+    key = i_s * 16.0 + 8.0
+    hk = hi_s + key
+    cum = np.maximum.accumulate(hk)
+    ends = cum - key
+    pos = np.arange(i_s.shape[0])
+    setter = np.maximum.accumulate(np.where(hk == cum, pos, 0))
+    change = np.empty(i_s.shape[0], dtype=bool)
+    change[0] = True
+    np.not_equal(i_s[1:], i_s[:-1], out=change[1:])
+    first = np.flatnonzero(change)
+    last = np.r_[first[1:] - 1, i_s.shape[0] - 1]
+    not_last = np.ones(i_s.shape[0], dtype=bool)
+    not_last[last] = False
+    k = np.flatnonzero(not_last)
+    inner = lo_s[k + 1] - ends[k] > 0.0
+    k = k[inner]
+    low_open = lo_s[first] > -fov
+    up_open = ends[last] < fov
+    f, la = first[low_open], last[up_open]
+    air = np.concatenate((i_s[f], i_s[k], i_s[la]))
+    lower = np.concatenate((np.full(f.size, -1), order[setter[k]], order[setter[la]]))
+    upper = np.concatenate((order[f], order[k + 1], np.full(la.size, -1)))
+    start = np.concatenate((np.full(f.size, -fov), ends[k], ends[la]))
+    stop = np.concatenate((lo_s[f], lo_s[k + 1], np.full(la.size, fov)))
+    kind = np.concatenate(
+        (np.full(f.size, KIND_OPEN), np.full(k.size, KIND_GAP), np.full(la.size, KIND_OPEN))
+    )
+    srt = np.argsort(air, kind="stable")
+    return (
+        air[srt].astype(np.intp),
+        lower[srt].astype(np.intp),
+        upper[srt].astype(np.intp),
+        start[srt],
+        stop[srt],
+        kind[srt].astype(np.intp),
+    )
+
+
+def candidates(
+    q: FloatArray,
+    psi_ref: FloatArray,
+    rows: BoolArray,
+    pairs: Pairs,
+    centre: FloatArray,
+    d_lim: FloatArray,
+    r_av: FloatArray,
+    fov: float,
+    delta: float,
+    dr_max_m: float,
+    r_min_m: float,
+    l_b_m: float,
+    subgoal_margin_m: float,
+) -> Candidates:
+    """E1: cones of radius r_av clipped to psi_ref +- fov, their free sectors as passages.
+
+    Gap sectors (two obstacles): Situations 1-2 and D18 decide admissibility,
+    P_k = (|S|/2pi) e^{-delta (dr_max - |q - M|)}, sub-goal M + (m_s + m_a) n.
+    Open sectors (one FOV limit): direction = the obstacle edge, P_k = |S|/2pi,
+    sub-goal q + l_e e(phi_e) with l_e = sqrt(z^2 - r_av^2) + r_av.
+    """
+    sel = rows[pairs.i]
+    if not np.any(sel):
+        e_i = np.zeros(0, dtype=np.intp)
+        e_f = np.zeros(0)
+        return Candidates(e_i, e_i, e_f, e_f, np.zeros((0, 2)), np.zeros(0, bool), e_f)
+    idx = np.flatnonzero(sel)
+    sub = Pairs(pairs.i[idx], pairs.o[idx], pairs.d[idx], pairs.z[idx])
+    beta, alpha = cone(sub, r_av)
+    rel = wrap(beta - psi_ref[sub.i])
+    lo, hi = rel - alpha, rel + alpha
+    # cones crossing +-pi also appear on the other side (only matters for fov = pi)
+    src = np.arange(sub.k)
+    wrap_hi = hi > math.pi
+    wrap_lo = lo < -math.pi
+    all_src = np.concatenate((src, src[wrap_hi], src[wrap_lo]))
+    all_lo = np.concatenate((lo, lo[wrap_hi] - TWO_PI, lo[wrap_lo] + TWO_PI))
+    all_hi = np.concatenate((hi, hi[wrap_hi] - TWO_PI, hi[wrap_lo] + TWO_PI))
+    all_lo, all_hi = np.maximum(all_lo, -fov), np.minimum(all_hi, fov)
+    keep = all_hi > all_lo
+    all_src, all_lo, all_hi = all_src[keep], all_lo[keep], all_hi[keep]
+    all_i = sub.i[all_src]
+    if all_i.size == 0:
+        e_i = np.zeros(0, dtype=np.intp)
+        e_f = np.zeros(0)
+        return Candidates(e_i, e_i, e_f, e_f, np.zeros((0, 2)), np.zeros(0, bool), e_f)
+    air, lower, upper, start, stop, kind = _linear_sectors(all_i, all_lo, all_hi, fov)
+    width = stop - start
+    c_n = air.shape[0]
+    direction = np.zeros(c_n)
+    p = width / TWO_PI
+    subgoal = np.zeros((c_n, 2))
+    admissible = np.ones(c_n, dtype=bool)
+    qa = q[air]
+    is_gap = kind == KIND_GAP
+    if np.any(is_gap):
+        g = np.flatnonzero(is_gap)
+        oa = sub.o[all_src[lower[g]]]
+        ob = sub.o[all_src[upper[g]]]
+        ok, gap = gap_admissible(qa[g], oa, ob, centre, d_lim, r_min_m, l_b_m)
+        ok &= oa != ob
+        admissible[g] = ok
+        dist_m = np.clip(_norm(gap.mid - qa[g]), 0.0, dr_max_m)
+        p[g] = width[g] / TWO_PI * np.exp(-delta * (dr_max_m - dist_m))
+        subgoal[g] = gap.mid + subgoal_margin_m * gap.normal
+        to_sub = gap.mid - qa[g]
+        direction[g] = np.arctan2(to_sub[:, 1], to_sub[:, 0])
+    op = np.flatnonzero(~is_gap)
+    if op.size:
+        edge_rel = np.where(lower[op] < 0, stop[op], start[op])
+        edge = np.where(lower[op] < 0, upper[op], lower[op])
+        src_pair = all_src[edge]
+        phi = wrap(psi_ref[air[op]] + edge_rel)
+        z_e = sub.z[src_pair]
+        r_e = r_av[sub.o[src_pair]]
+        ell = np.sqrt(np.maximum(z_e * z_e - r_e * r_e, 0.0)) + r_e
+        direction[op] = phi
+        subgoal[op] = qa[op] + ell[:, None] * np.stack((np.cos(phi), np.sin(phi)), axis=1)
+    return Candidates(air, kind, direction, p, subgoal, admissible, width)
+
+
+def select(
+    cand: Candidates,
+    n: int,
+    heading: FloatArray,
+    psi_ref: FloatArray,
+    side: IntArray,
+    tie_tolerance: float,
+) -> tuple[IntArray, IntArray]:
+    """Situation 3 / Alg. 2: best P_k; within tie_tolerance the smaller angle to the velocity
+    wins (theta_3 vs theta_4); an exact tie goes CCW (left). Only the latched side (sign of
+    the direction relative to psi_ref, 0 = not latched) is considered when it has a passage.
+
+    Returns (chosen candidate row per aircraft, -1 if none; side of the choice, +1 / -1).
+    """
+    chosen = np.full(n, -1, dtype=np.intp)
+    chosen_side = np.zeros(n, dtype=np.intp)
+    ok = np.flatnonzero(cand.admissible)
+    if ok.size == 0:
+        return chosen, chosen_side
+    air = cand.aircraft[ok]
+    rel_ref = wrap(cand.direction[ok] - psi_ref[air])
+    cside = np.where(rel_ref >= 0.0, 1, -1)
+    want = side[air]
+    on_side = (want == 0) | (cside == want)
+    has_side = np.bincount(air[on_side], minlength=n) > 0
+    keep = on_side | ~has_side[air]
+    ok, air, cside = ok[keep], air[keep], cside[keep]
+    p = cand.p[ok]
+    best = np.full(n, -np.inf)
+    np.maximum.at(best, air, p)
+    near = p >= (1.0 - tie_tolerance) * best[air]
+    ok, air, cside, p = ok[near], air[near], cside[near], p[near]
+    rel_v = wrap(cand.direction[ok] - heading[air])
+    dev = np.abs(rel_v)
+    dmin = np.full(n, np.inf)
+    np.minimum.at(dmin, air, dev)
+    close = dev <= dmin[air] + EXACT_TIE_RAD
+    ok, air, cside, rel_v = ok[close], air[close], cside[close], rel_v[close]
+    # exact tie: the most counter-clockwise direction (largest signed angle) wins
+    order = np.lexsort((rel_v, air))
+    last = np.r_[np.flatnonzero(air[order][1:] != air[order][:-1]), order.size - 1]
+    pick = order[last]
+    chosen[air[pick]] = ok[pick]
+    chosen_side[air[pick]] = cside[pick]
+    return chosen, chosen_side

@@ -1,0 +1,675 @@
+"""The formation control law, eq 20: u = u_alpha + u_beta + u_gamma, with eqs 32-33 and the methods.
+
+Public API (pure, explicit state, no clock):
+
+    law = GuidanceLaw(formation, params, limits, method, plant, control_dt_s)
+    state = law.initial_state(q0, t0)
+    state, out = law.tick(state, q, psi, v, obstacles, t, active=None)
+
+Mid-flight changes: pass a new obstacle list every tick; change the target or the offsets
+with `law.with_formation(new_formation)` (same aircraft count; the navigation point
+re-anchors at its current position toward a new target); mark a lost aircraft with
+`active[i] = False` (it leaves the graph and the others re-form, see `reform_adjacency`);
+name a new leader with `promote_leader`. Arrived aircraft (D22) get no further commands
+(u = 0, setpoint = their current heading and speed): the offline runner freezes them,
+the service hands them to loiter.
+
+Methods (spec section 0): `apf` (all k_p = 0 so w = 1; no Alg. 1 action, the stall
+detector only flags), `ltm-literal` (LTM weights + Alg. 1 boosting), `ltm-apf` (plus E1-E3).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import breadth_first_order
+from scipy.spatial import cKDTree
+
+from guidance.core import avoidance_strategy as avs
+from guidance.core import escape as esc
+from guidance.core.kinematics import (
+    Setpoint,
+    accel_to_overload,
+    inner_loop_gain,
+    saturate,
+    setpoint_from_overload,
+)
+from guidance.core.light_transmission import (
+    DENSE_PAIR_LIMIT,
+    Pairs,
+    filter_transmission,
+    light_transmission,
+    ltm_weights,
+    near_pairs,
+)
+from guidance.core.params import LawParams, Limits, Method, NavMode, Plant
+from guidance.core.potential_fields import barrier_force, bump, unit_normals
+from guidance.core.scenario import Formation, Obstacles
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+BoolArray = NDArray[np.bool_]
+
+U_ABS_MAX = 1e6  # m/s^2: a finite ceiling on u before the saturations (spec 1.4 numerics)
+
+
+def reform_adjacency(adjacency: FloatArray, active: BoolArray, leader: int) -> FloatArray:
+    """Remove inactive aircraft from the graph so every active follower still reaches the leader.
+
+    An active i that listened to a lost j inherits j's sources (transitively through lost
+    aircraft); an active follower that still cannot reach the leader listens to it directly.
+    A lost leader leaves the followers without one: call `promote_leader` first.
+    """
+    a = np.asarray(adjacency, dtype=np.float64) != 0.0
+    n = a.shape[0]
+    act = np.asarray(active, dtype=bool).reshape(-1)
+    if a.shape != (n, n) or act.shape != (n,):
+        raise ValueError(f"reform_adjacency: adjacency {a.shape} and active {act.shape} disagree")
+    if not 0 <= leader < n:
+        raise ValueError(f"reform_adjacency: leader {leader} is not an aircraft index")
+    lost = ~act
+    if np.any(lost):
+        for _ in range(n):
+            via = (a[:, lost].astype(np.int64) @ a[lost, :].astype(np.int64)) > 0
+            grown = a | via
+            np.fill_diagonal(grown, False)
+            if np.array_equal(grown, a):
+                break
+            a = grown
+        a[lost, :] = False
+        a[:, lost] = False
+    a[leader, :] = False
+    if act[leader]:
+        reach = breadth_first_order(
+            csr_matrix(a.T.astype(np.int8)), leader, directed=True, return_predecessors=False
+        )
+        ok = np.zeros(n, dtype=bool)
+        ok[np.asarray(reach, dtype=np.intp)] = True
+        orphan = act & ~ok
+        orphan[leader] = False
+        a[orphan, leader] = True
+    out: FloatArray = a.astype(np.float64)
+    return out
+
+
+def promote_leader(
+    formation: Formation, active: BoolArray, new_leader: int | None = None
+) -> Formation:
+    """Name a new leader (default: the active follower whose slot is nearest the old leader's).
+
+    Slots are kept where they were: eps' = eps - eps[new], target' = target + eps[new], so
+    every g_i = target + eps_i is unchanged; the graph is re-formed around the new leader.
+    """
+    act = np.asarray(active, dtype=bool).reshape(-1)
+    if act.shape != (formation.n,):
+        raise ValueError(f"promote_leader: active must have {formation.n} entries")
+    if not np.any(act):
+        raise ValueError("promote_leader: no active aircraft to lead")
+    if new_leader is None:
+        d = np.sqrt(np.sum((formation.eps - formation.eps[formation.leader]) ** 2, axis=1))
+        d = np.where(act, d, np.inf)
+        if act[formation.leader]:
+            d[formation.leader] = np.inf if np.sum(act) > 1 else 0.0
+        new_leader = int(np.argmin(d))
+    if not (0 <= new_leader < formation.n and act[new_leader]):
+        raise ValueError(f"promote_leader: aircraft {new_leader} is not an active aircraft")
+    shift = formation.eps[new_leader].copy()
+    adj = np.array(formation.adjacency, dtype=np.float64)
+    # the old leader (if still active) listens to the new one
+    if act[formation.leader] and formation.leader != new_leader:
+        adj[formation.leader, new_leader] = 1.0
+    adj = reform_adjacency(adj, act, new_leader)
+    return Formation(adj, formation.eps - shift, new_leader, formation.target + shift)
+
+
+@dataclass(frozen=True)
+class CoreEvent:
+    """Something the law noticed at this tick (the runner adds the time)."""
+
+    aircraft: int
+    kind: str  # "stall" | "escape_start" | "escape_end" | "arrived" | "limit_violation"
+    detail: str = ""
+
+
+@dataclass(frozen=True)
+class Diagnostics:
+    """Per-aircraft internals of one tick, for logs and tests."""
+
+    p: FloatArray  # P(U_i), eq 7 (D6)
+    p_filtered: FloatArray  # D11
+    weights: FloatArray  # (N, 3) w1, w2, w3
+    escape_mode: IntArray  # escape.MODE_* per aircraft
+    episode: BoolArray  # E1 active
+    stuck: BoolArray  # Alg. 1 detector output this tick
+    subgoal: FloatArray  # (N, 2), NaN where no E1 sub-goal
+    n_detected: IntArray  # n'
+    collided: BoolArray  # Def. 1: inside a limit circle
+    q_gamma: FloatArray  # (2,)
+    p_gamma: FloatArray  # (2,)
+
+
+@dataclass(frozen=True)
+class TickOutput:
+    """What the law commands: setpoints (FW), the acceleration u (DI plant), and what happened."""
+
+    setpoint: Setpoint
+    u: FloatArray  # (N, 2)
+    arrived: BoolArray
+    events: tuple[CoreEvent, ...]
+    diagnostics: Diagnostics
+
+
+@dataclass(frozen=True)
+class LawState:
+    """Everything the law remembers between ticks (returned anew by every tick)."""
+
+    t: float  # time of the last tick (NaN before the first)
+    gamma_anchor: FloatArray  # (2,) q_gamma at gamma_anchor_t
+    gamma_anchor_t: float
+    gamma_target: FloatArray  # (2,) the target the anchor heads for
+    p_f: FloatArray  # (N,) filtered P (NaN before the first tick, D11)
+    arrived: BoolArray
+    arrival_t: FloatArray
+    k_p: FloatArray  # (N, 3) current LTM coefficients (boosted during escapes)
+    mode: IntArray  # escape mode
+    mode_t0: FloatArray
+    episode: BoolArray
+    side: IntArray  # latched E1 side (+1 CCW / -1 CW / 0 none)
+    history: esc.StallHistory
+    stalls: IntArray
+    escapes: IntArray
+    ever_stuck: BoolArray
+    active: BoolArray
+    adjacency: FloatArray  # effective (re-formed) adjacency
+    source_adjacency: FloatArray  # the formation's adjacency it was made from
+    source_leader: int
+
+
+def _inter_pairs(q: FloatArray, present: BoolArray, reach: float) -> tuple[IntArray, IntArray]:
+    """Ordered pairs (i, j), i != j, of present aircraft within reach (dense or k-d tree)."""
+    idx = np.flatnonzero(present)
+    n = idx.shape[0]
+    if n < 2:
+        e = np.zeros(0, dtype=np.intp)
+        return e, e.copy()
+    qp = q[idx]
+    if n * n <= DENSE_PAIR_LIMIT:
+        dq = qp[:, None, :] - qp[None, :, :]
+        z2 = dq[..., 0] ** 2 + dq[..., 1] ** 2
+        np.fill_diagonal(z2, np.inf)
+        ii, jj = np.nonzero(z2 <= reach * reach)
+    else:
+        pr = cKDTree(qp).query_pairs(reach, output_type="ndarray")
+        ii = np.concatenate((pr[:, 0], pr[:, 1]))
+        jj = np.concatenate((pr[:, 1], pr[:, 0]))
+    return idx[ii].astype(np.intp), idx[jj].astype(np.intp)
+
+
+class GuidanceLaw:
+    """Eq 20 with the LTM weights (eqs 1-10), Alg. 1 and E1-E3, over N aircraft (pure)."""
+
+    def __init__(
+        self,
+        formation: Formation,
+        params: LawParams,
+        limits: Limits,
+        method: Method,
+        plant: Plant,
+        control_dt_s: float,
+        *,
+        tau_heading_s: float = 0.05,
+        tau_speed_s: float = 0.05,
+        inner_dt_s: float | None = None,
+        altitude_m: float = 50.0,
+    ) -> None:
+        if not (math.isfinite(control_dt_s) and control_dt_s > 0.0):
+            raise ValueError(f"GuidanceLaw: control_dt_s must be > 0, got {control_dt_s!r}")
+        self.formation = formation
+        self.params = params
+        self.limits = limits
+        self.method = Method(method)
+        self.plant = Plant(plant)
+        self.control_dt_s = float(control_dt_s)
+        self.tau_heading_s = tau_heading_s
+        self.tau_speed_s = tau_speed_s
+        self.inner_dt_s = inner_dt_s
+        self.altitude_m = float(altitude_m)
+        self._heading_gain = inner_loop_gain(control_dt_s, tau_heading_s, inner_dt_s)
+        self._speed_gain = inner_loop_gain(control_dt_s, tau_speed_s, inner_dt_s)
+        self._window = esc.window_ticks(params.t_w_s, control_dt_s)
+        self._lambda_tick = esc.lambda_per_tick(params.lambda_literal_m, control_dt_s)
+        self._persist = esc.persist_ticks(params.literal_persist_steps, control_dt_s)
+        self._kp_nominal = np.array(
+            (0.0, 0.0, 0.0) if self.method == Method.APF else params.k_p, dtype=np.float64
+        )
+        self._kp_boost = np.array(params.k_p_boost, dtype=np.float64)
+
+    def with_formation(self, formation: Formation) -> GuidanceLaw:
+        """The same law for a changed target, offsets or graph (same number of aircraft)."""
+        if formation.n != self.formation.n:
+            raise ValueError(
+                f"with_formation: {formation.n} aircraft, the law has {self.formation.n}"
+            )
+        law = GuidanceLaw.__new__(GuidanceLaw)
+        law.__dict__.update(self.__dict__)
+        law.formation = formation
+        return law
+
+    # ------------------------------------------------------------------ state
+    def initial_state(self, q0: FloatArray, t0: float) -> LawState:
+        """State at t0: the navigation point starts at the leader (moving) or target (static)."""
+        q0 = self._check_q(q0)
+        if not math.isfinite(t0):
+            raise ValueError("initial_state: t0 must be finite")
+        n = q0.shape[0]
+        f = self.formation
+        anchor = (
+            np.array(q0[f.leader], dtype=np.float64)
+            if self.params.nav_mode == NavMode.MOVING
+            else np.array(f.target, dtype=np.float64)
+        )
+        active = np.ones(n, dtype=bool)
+        return LawState(
+            t=math.nan,
+            gamma_anchor=anchor,
+            gamma_anchor_t=float(t0),
+            gamma_target=np.array(f.target, dtype=np.float64),
+            p_f=np.full(n, np.nan),
+            arrived=np.zeros(n, dtype=bool),
+            arrival_t=np.full(n, np.nan),
+            k_p=np.tile(self._kp_nominal, (n, 1)),
+            mode=np.zeros(n, dtype=np.intp),
+            mode_t0=np.full(n, np.nan),
+            episode=np.zeros(n, dtype=bool),
+            side=np.zeros(n, dtype=np.intp),
+            history=esc.history_init(q0, self._window),
+            stalls=np.zeros(n, dtype=np.intp),
+            escapes=np.zeros(n, dtype=np.intp),
+            ever_stuck=np.zeros(n, dtype=bool),
+            active=active,
+            adjacency=reform_adjacency(f.adjacency, active, f.leader),
+            source_adjacency=f.adjacency,
+            source_leader=f.leader,
+        )
+
+    def _check_q(self, q: FloatArray) -> FloatArray:
+        q = np.asarray(q, dtype=np.float64)
+        n = self.formation.n
+        if q.shape != (n, 2):
+            raise ValueError(f"q must have shape ({n}, 2), got {q.shape}")
+        if not np.all(np.isfinite(q)):
+            raise ValueError("q must be finite")
+        return q
+
+    def gamma(self, state: LawState, t: float) -> tuple[FloatArray, FloatArray, bool]:
+        """D5: the navigation point q_gamma(t), its velocity p_gamma and whether it has stopped."""
+        target = self.formation.target
+        anchor = state.gamma_anchor
+        to_t = target - anchor
+        dist = math.hypot(float(to_t[0]), float(to_t[1]))
+        if self.params.nav_mode == NavMode.STATIC or dist <= 1e-12:
+            return np.array(target, dtype=np.float64), np.zeros(2), True
+        e = to_t / dist
+        travelled = self.params.v_ref_m_s * max(0.0, t - state.gamma_anchor_t)
+        if travelled >= dist:
+            return np.array(target, dtype=np.float64), np.zeros(2), True
+        return anchor + travelled * e, self.params.v_ref_m_s * e, False
+
+    # ------------------------------------------------------------------ tick
+    def tick(
+        self,
+        state: LawState,
+        q: FloatArray,
+        psi: FloatArray,
+        v: FloatArray,
+        obstacles: Obstacles,
+        t: float,
+        active: BoolArray | None = None,
+    ) -> tuple[LawState, TickOutput]:
+        """One control tick of eq 20 for every aircraft (see the module docstring)."""
+        prm, lim, f = self.params, self.limits, self.formation
+        n = f.n
+        q = self._check_q(q)
+        psi = np.asarray(psi, dtype=np.float64).reshape(-1)
+        v = np.asarray(v, dtype=np.float64).reshape(-1)
+        if psi.shape != (n,) or v.shape != (n,):
+            raise ValueError(f"psi and v must have {n} entries, got {psi.shape}, {v.shape}")
+        if not (np.all(np.isfinite(psi)) and np.all(np.isfinite(v))):
+            raise ValueError("psi and v must be finite")
+        if np.any(v < 0.0):
+            raise ValueError("v must be >= 0 (a speed)")
+        if not math.isfinite(t):
+            raise ValueError("t must be finite")
+        if state.p_f.shape != (n,):
+            raise ValueError("tick: the state belongs to a law with another number of aircraft")
+        first = math.isnan(state.t)
+        if not first and t < state.t:
+            raise ValueError(f"tick: time went backwards ({t} < {state.t})")
+        dt = 0.0 if first else t - state.t
+        act = np.ones(n, dtype=bool) if active is None else np.asarray(active, dtype=bool)
+        if act.shape != (n,):
+            raise ValueError(f"active must have {n} entries, got {act.shape}")
+        events: list[CoreEvent] = []
+        ltm_apf = self.method == Method.LTM_APF
+        boosting = self.method != Method.APF
+
+        # graph (re-formed when the active set or the formation changed)
+        adjacency = state.adjacency
+        same_graph = state.source_leader == f.leader and (
+            state.source_adjacency is f.adjacency
+            or np.array_equal(state.source_adjacency, f.adjacency)
+        )
+        if not (same_graph and np.array_equal(act, state.active)):
+            adjacency = reform_adjacency(f.adjacency, act, f.leader)
+
+        # navigation point (re-anchored if the target changed)
+        gamma_anchor, gamma_anchor_t = state.gamma_anchor, state.gamma_anchor_t
+        if not np.array_equal(state.gamma_target, f.target):
+            qg_now, _, _ = self.gamma(state, state.t if not first else t)
+            gamma_anchor, gamma_anchor_t = qg_now, (state.t if not first else t)
+            state = replace(state, gamma_anchor=gamma_anchor, gamma_anchor_t=gamma_anchor_t)
+        q_gamma, p_gamma, gamma_stopped = self.gamma(state, t)
+
+        # arrival (D22): first entry into |q_i - g_i| <= r_goal
+        goals = f.goals
+        to_goal = goals - q
+        dist_goal = np.sqrt(to_goal[:, 0] ** 2 + to_goal[:, 1] ** 2)
+        new_arrival = act & ~state.arrived & (dist_goal <= prm.r_goal_m)
+        arrived = state.arrived | new_arrival
+        arrival_t = np.where(new_arrival, t, state.arrival_t)
+        for i in np.flatnonzero(new_arrival):
+            events.append(CoreEvent(int(i), "arrived"))
+        ctrl = act & ~arrived
+
+        c = np.cos(psi)
+        s = np.sin(psi)
+        p = np.stack((v * c, v * s), axis=1)
+        p[arrived | ~act] = 0.0
+
+        # obstacles and the LTM (eqs 1-7)
+        centre, radius = obstacles.centre, obstacles.radius
+        d_lim = radius + prm.m_s_m
+        r_av = d_lim + prm.m_a_m
+        ci = np.flatnonzero(ctrl)
+        sub = near_pairs(q[ci], centre, prm.dr_max_m)
+        pairs = Pairs(ci[sub.i], sub.o, sub.d, sub.z)
+        ltm = light_transmission(
+            q, psi, pairs, centre, d_lim, prm.delta, prm.dr_max_m, prm.ltm_normalize
+        )
+        p_now = np.where(ctrl, ltm.p, 1.0)
+        p_f = (
+            p_now.copy()
+            if first
+            else filter_transmission(
+                np.where(np.isnan(state.p_f), p_now, state.p_f), p_now, dt, prm.tau_p_s
+            )
+        )
+        for i in np.flatnonzero(ltm.collided & ctrl):
+            events.append(CoreEvent(int(i), "limit_violation"))
+
+        # Alg. 1: exits first, then new stalls (Def. 2, E2, E3)
+        history = esc.history_record(state.history, q, self._lambda_tick)
+        mode, mode_t0, k_p = state.mode.copy(), state.mode_t0.copy(), state.k_p.copy()
+        stalls, escapes = state.stalls.copy(), state.escapes.copy()
+        if boosting:
+            in_esc = ctrl & (mode != esc.MODE_NONE)
+            age = t - mode_t0
+            exit_now = np.zeros(n, dtype=bool)
+            lm = in_esc & (mode == esc.MODE_LM)
+            if np.any(lm):
+                ready = np.zeros(n, dtype=bool)
+                lm_i = np.flatnonzero(lm & (age >= prm.t_esc_min_s))
+                if lm_i.size:
+                    ready[lm_i] = esc.lm_exit_ready(q[lm_i], goals[lm_i], centre, r_av)
+                exit_now |= lm & (ready | (age >= prm.t_esc_max_s))
+            exit_now |= in_esc & (mode == esc.MODE_NR) & (age >= prm.t_esc_max_s)
+            exit_now |= (mode != esc.MODE_NONE) & (arrived | ~act)
+            for i in np.flatnonzero(exit_now):
+                events.append(CoreEvent(int(i), "escape_end", esc.MODE_NAMES[int(mode[i])]))
+            mode[exit_now] = esc.MODE_NONE
+            mode_t0[exit_now] = np.nan
+            k_p[exit_now] = self._kp_nominal
+            history = esc.history_reset(history, exit_now)
+        else:
+            exit_now = np.zeros(n, dtype=bool)
+        if self.plant == Plant.DI:
+            stuck = esc.literal_stuck(history, self._persist)
+        else:
+            stuck = esc.windowed_stuck(history, prm.lambda_w_m)
+        stuck = stuck & ctrl & (mode == esc.MODE_NONE) & ~exit_now
+        ever_stuck = state.ever_stuck | stuck
+        stall_i = np.flatnonzero(stuck)
+        if stall_i.size:
+            stalls[stall_i] += 1
+            for i in stall_i:
+                events.append(CoreEvent(int(i), "stall"))
+            if boosting:
+                kinds = esc.classify(q[stall_i], goals[stall_i], centre, d_lim, prm.rho0_m)
+                mode[stall_i] = kinds
+                mode_t0[stall_i] = t
+                k_p[stall_i] = self._kp_boost
+                escapes[stall_i] += 1
+                for i, kind in zip(stall_i, kinds, strict=True):
+                    events.append(CoreEvent(int(i), "escape_start", esc.MODE_NAMES[int(kind)]))
+            history = esc.history_reset(history, stuck)
+        w1, w2, w3 = ltm_weights(p_f, k_p, prm.p_floor, prm.w_cap)
+
+        # navigation reference (D5, D22)
+        q_nav = q_gamma[None, :] + f.eps
+        p_nav = np.tile(p_gamma, (n, 1))
+        if self.plant == Plant.FW and gamma_stopped:
+            unit_g = to_goal / np.maximum(dist_goal, 1e-9)[:, None]
+            p_nav = lim.v_min_m_s * unit_g
+
+        # E1: avoidance episodes (ltm-apf only)
+        episode = np.zeros(n, dtype=bool)
+        side = np.zeros(n, dtype=np.intp)
+        subgoal = np.full((n, 2), np.nan)
+        f_dis = np.ones(n)
+        if ltm_apf:
+            blocked = avs.look_ahead_blocked(q, goals, pairs, centre, r_av, prm.dr_max_m)
+            episode = ctrl & (blocked | (mode == esc.MODE_LM))
+            side = np.where(episode & state.episode, state.side, 0).astype(np.intp)
+            if np.any(episode):
+                psi_ref = np.arctan2(to_goal[:, 1], to_goal[:, 0])
+                chosen, chosen_side, cand = self._choose(
+                    q, psi, psi_ref, episode, side, pairs, centre, d_lim, r_av
+                )
+                has = chosen >= 0
+                if np.any(has):
+                    hi = np.flatnonzero(has)
+                    subgoal[hi] = cand.subgoal[chosen[hi]]
+                    side[hi] = np.where(side[hi] == 0, chosen_side[hi], side[hi])
+                    q_nav[hi] = subgoal[hi]
+                    if self.plant == Plant.FW:
+                        to_s = subgoal[hi] - q[hi]
+                        ds = np.maximum(np.sqrt(np.sum(to_s * to_s, axis=1)), 1e-9)
+                        sp = np.clip(v[hi], lim.v_min_m_s, prm.v_ref_m_s)
+                        p_nav[hi] = (sp / ds)[:, None] * to_s
+                    else:
+                        p_nav[hi] = 0.0
+            f_dis = np.where(episode | (mode == esc.MODE_LM), prm.f_dis, 1.0)
+
+        # u_alpha: consensus with the graph (eq 20, D2-D4, D19)
+        r = q - f.eps
+        deg = adjacency.sum(axis=1)
+        e_sum = deg[:, None] * r - adjacency @ r
+        p_sum = adjacency @ p - deg[:, None] * p
+        u_alpha = f_dis[:, None] * (
+            -prm.c1_alpha * prm.k_a * w1[:, None] * e_sum + prm.c2_alpha * p_sum
+        )
+
+        # u_beta: obstacles (eq 9, D12, D20) and neighbours (eq 10, D13)
+        u_beta = np.zeros((n, 2))
+        if pairs.k:
+            pi = pairs.i
+            dl = d_lim[pairs.o]
+            nhat = unit_normals(pairs.d, pairs.z)
+            mag = (
+                prm.c1_beta * w2[pi] * barrier_force(pairs.z - dl, prm.b0_bar, prm.c0_m, prm.rho0_m)
+            )
+            force = mag[:, None] * nhat
+            if ltm_apf:
+                nr = mode[pi] == esc.MODE_NR
+                if np.any(nr):
+                    dg = goals[pi] - centre[pairs.o]
+                    zg = np.sqrt(dg[:, 0] ** 2 + dg[:, 1] ** 2)
+                    nr &= (zg > dl) & (zg <= dl + prm.rho0_m)
+                    if np.any(nr):
+                        k = np.flatnonzero(nr)
+                        eg = to_goal[pi[k]] / np.maximum(dist_goal[pi[k]], 1e-9)[:, None]
+                        force[k] = esc.nr_projection(force[k], eg)
+            h = bump(pairs.z, dl, prm.rho0_m)
+            rel = p[pi] - p_nav[pi]
+            radial = np.sum(nhat * rel, axis=1)
+            force -= (prm.c2_beta * h * radial)[:, None] * nhat
+            u_beta[:, 0] += np.bincount(pi, weights=force[:, 0], minlength=n)
+            u_beta[:, 1] += np.bincount(pi, weights=force[:, 1], minlength=n)
+        ii, jj = _inter_pairs(q, act, prm.d_lim_u_m + prm.rho1_m)
+        if ii.size:
+            keep = ctrl[ii]
+            ii, jj = ii[keep], jj[keep]
+            duv = q[ii] - q[jj]
+            zuv = np.sqrt(duv[:, 0] ** 2 + duv[:, 1] ** 2)
+            nhat = unit_normals(duv, zuv)
+            mag = (
+                prm.c1_beta
+                * w3[ii]
+                * barrier_force(zuv - prm.d_lim_u_m, prm.b1_bar, prm.c1_m, prm.rho1_m)
+            )
+            h = bump(zuv, prm.d_lim_u_m, prm.rho1_m)
+            radial = np.sum(nhat * (p[ii] - p[jj]), axis=1)
+            force = (mag - prm.c2_beta * h * radial)[:, None] * nhat
+            u_beta[:, 0] += np.bincount(ii, weights=force[:, 0], minlength=n)
+            u_beta[:, 1] += np.bincount(ii, weights=force[:, 1], minlength=n)
+
+        # u_gamma: navigation (eq 20)
+        u_gamma = -prm.c1_gamma * (q - q_nav) - prm.c2_gamma * (p - p_nav)
+
+        u = u_alpha + u_beta + u_gamma
+        u = np.where(ctrl[:, None], u, 0.0)
+        u = np.clip(
+            np.nan_to_num(u, nan=0.0, posinf=U_ABS_MAX, neginf=-U_ABS_MAX), -U_ABS_MAX, U_ABS_MAX
+        )
+
+        # kinematics (eqs 16-19)
+        if self.plant == Plant.FW:
+            v_eff = np.clip(v, lim.v_min_m_s, lim.v_max_m_s)
+            n_v, n_psi = accel_to_overload(u, psi, v_eff)
+            n_v, n_psi = saturate(n_v, n_psi, v_eff, lim)
+            fw_sp = setpoint_from_overload(
+                psi,
+                v_eff,
+                n_v,
+                n_psi,
+                lim,
+                self.altitude_m,
+                self.control_dt_s,
+                self._heading_gain,
+                self._speed_gain,
+            )
+            heading = np.where(ctrl, fw_sp.heading_rad, psi)
+            speed = np.where(ctrl, fw_sp.speed_m_s, np.clip(v, lim.v_min_m_s, lim.v_max_m_s))
+            setpoint = Setpoint(heading, speed, fw_sp.altitude_m)
+        else:
+            norm = np.sqrt(np.sum(u * u, axis=1))
+            u = u * np.minimum(1.0, lim.a_di_m_s2 / np.maximum(norm, 1e-12))[:, None]
+            p_next = p + u * self.control_dt_s
+            heading = np.where(ctrl, np.arctan2(p_next[:, 1], p_next[:, 0]), psi)
+            speed = np.clip(np.sqrt(np.sum(p_next * p_next, axis=1)), 0.0, lim.v_max_m_s)
+            setpoint = Setpoint(heading, speed, np.full(n, self.altitude_m))
+
+        new_state = LawState(
+            t=float(t),
+            gamma_anchor=gamma_anchor,
+            gamma_anchor_t=gamma_anchor_t,
+            gamma_target=np.array(f.target, dtype=np.float64),
+            p_f=p_f,
+            arrived=arrived,
+            arrival_t=arrival_t,
+            k_p=k_p,
+            mode=mode,
+            mode_t0=mode_t0,
+            episode=episode,
+            side=side,
+            history=history,
+            stalls=stalls,
+            escapes=escapes,
+            ever_stuck=ever_stuck,
+            active=act.copy(),
+            adjacency=adjacency,
+            source_adjacency=f.adjacency,
+            source_leader=f.leader,
+        )
+        diag = Diagnostics(
+            p=ltm.p,
+            p_filtered=p_f,
+            weights=np.stack((w1, w2, w3), axis=1),
+            escape_mode=mode,
+            episode=episode,
+            stuck=stuck,
+            subgoal=subgoal,
+            n_detected=ltm.n_detected,
+            collided=ltm.collided,
+            q_gamma=q_gamma,
+            p_gamma=p_gamma,
+        )
+        return new_state, TickOutput(setpoint, u, arrived, tuple(events), diag)
+
+    def _choose(
+        self,
+        q: FloatArray,
+        psi: FloatArray,
+        psi_ref: FloatArray,
+        rows: BoolArray,
+        side: IntArray,
+        pairs: Pairs,
+        centre: FloatArray,
+        d_lim: FloatArray,
+        r_av: FloatArray,
+    ) -> tuple[IntArray, IntArray, avs.Candidates]:
+        """E1 candidates and Situation-3 selection; rows without a passage retry with FOV +-pi."""
+        prm, n = self.params, q.shape[0]
+        margin = prm.m_s_m + prm.m_a_m
+
+        def find(mask: BoolArray, fov: float) -> avs.Candidates:
+            return avs.candidates(
+                q,
+                psi_ref,
+                mask,
+                pairs,
+                centre,
+                d_lim,
+                r_av,
+                fov,
+                prm.delta,
+                prm.dr_max_m,
+                self.limits.r_min_m,
+                prm.l_b_m,
+                margin,
+            )
+
+        cand = find(rows, 0.5 * math.pi)
+        chosen, chosen_side = avs.select(cand, n, psi, psi_ref, side, prm.tie_tolerance)
+        retry = rows & (chosen < 0)
+        if np.any(retry):
+            back = find(retry, math.pi)
+            ch2, cs2 = avs.select(back, n, psi, psi_ref, side, prm.tie_tolerance)
+            off = cand.aircraft.shape[0]
+            cand = avs.Candidates(
+                np.concatenate((cand.aircraft, back.aircraft)),
+                np.concatenate((cand.kind, back.kind)),
+                np.concatenate((cand.direction, back.direction)),
+                np.concatenate((cand.p, back.p)),
+                np.concatenate((cand.subgoal, back.subgoal)),
+                np.concatenate((cand.admissible, back.admissible)),
+                np.concatenate((cand.width, back.width)),
+            )
+            use = retry & (ch2 >= 0)
+            chosen = np.where(use, ch2 + off, chosen)
+            chosen_side = np.where(use, cs2, chosen_side)
+        return chosen.astype(np.intp), chosen_side.astype(np.intp), cand

@@ -1,0 +1,150 @@
+"""The fixed-wing model and its constraints: H_i, n_i = H_i^-1 u_i, eqs 12-19, and the Setpoint.
+
+How a setpoint reproduces the spec's FW integration (spec 1.7). The spec integrates
+v += n_v dt, psi += n_psi dt. Over MAVLink (and in `vehicle_sim.world.fw_step`) the law can
+only command a heading and a speed, which the autopilot's inner loop approaches first-order
+with time constant tau, rate-limited by omega_lim(v). If the setpoint is held for one control
+period T, a first-order loop closes the fraction (1 - r) of the commanded step, where
+r = exp(-T/tau) (continuous) or (1 - dt/tau)^(T/dt) (the simulator's Euler loop of step dt).
+Commanding heading = psi + n_psi * T / (1 - r) therefore makes the heading change over the
+period equal n_psi * T, as the spec's integration does; likewise for speed. Within the
+period the turn rate is front-loaded (not constant), and when the inner loop saturates the
+turn falls a few per cent short; the next tick corrects it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from guidance.core.params import Limits
+
+FloatArray = NDArray[np.float64]
+
+
+def wrap(angle: FloatArray) -> FloatArray:
+    """Map angles to (-pi, pi] (spec section 0)."""
+    return np.asarray(np.pi - np.mod(np.pi - angle, 2.0 * np.pi), dtype=np.float64)
+
+
+def velocity(psi: FloatArray, v: FloatArray) -> FloatArray:
+    """Eq 13: p = v (cos psi, sin psi)."""
+    return np.stack((v * np.cos(psi), v * np.sin(psi)), axis=-1)
+
+
+def h_matrix(psi: FloatArray, v: FloatArray) -> FloatArray:
+    """Eqs 14-15: H = [[cos psi, -v sin psi], [sin psi, v cos psi]], shape (N, 2, 2)."""
+    c, s = np.cos(psi), np.sin(psi)
+    return np.stack((np.stack((c, -v * s), axis=-1), np.stack((s, v * c), axis=-1)), axis=-2)
+
+
+def h_inverse(psi: FloatArray, v: FloatArray) -> FloatArray:
+    """Eq 16: H^-1 = [[cos psi, sin psi], [-sin psi / v, cos psi / v]] (det H = v)."""
+    v = np.asarray(v, dtype=np.float64)
+    if np.any(~np.isfinite(v)) or np.any(v <= 0.0):
+        raise ValueError("h_inverse: H is singular unless every speed v > 0 (det H = v)")
+    c, s = np.cos(psi), np.sin(psi)
+    return np.stack((np.stack((c, s), axis=-1), np.stack((-s / v, c / v), axis=-1)), axis=-2)
+
+
+def accel_to_overload(
+    u: FloatArray, psi: FloatArray, v: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Eq 16: n_v = u . (cos psi, sin psi), n_psi = (-u_x sin psi + u_y cos psi) / v (D21)."""
+    v = np.asarray(v, dtype=np.float64)
+    if np.any(~np.isfinite(v)) or np.any(v <= 0.0):
+        raise ValueError("accel_to_overload: every speed v must be finite and > 0 (det H = v)")
+    if not np.all(np.isfinite(u)):
+        raise ValueError("accel_to_overload: u must be finite")
+    c, s = np.cos(psi), np.sin(psi)
+    n_v = u[:, 0] * c + u[:, 1] * s
+    n_psi = (-u[:, 0] * s + u[:, 1] * c) / v
+    return n_v, n_psi
+
+
+def turn_rate_limit(v: FloatArray, limits: Limits) -> FloatArray:
+    """Eqs 18-19 (D21): omega_lim(v) = min(w_max, v / R_min, n_max / v)."""
+    v_safe = np.maximum(v, 1e-9)
+    return np.minimum(
+        np.minimum(limits.w_max_rad_s, v_safe / limits.r_min_m), limits.n_max_m_s2 / v_safe
+    )
+
+
+def min_turn_radius(v: FloatArray | float, n_max_m_s2: float) -> FloatArray:
+    """Eq 19: R_min = v^2 / n_max."""
+    return np.asarray(np.asarray(v, dtype=np.float64) ** 2 / n_max_m_s2, dtype=np.float64)
+
+
+def saturate(
+    n_v: FloatArray, n_psi: FloatArray, v: FloatArray, limits: Limits
+) -> tuple[FloatArray, FloatArray]:
+    """Eq 18: |n_v| <= a_t,max, |n_psi| <= omega_lim(v) (v_min <= v <= v_max: the speed clip)."""
+    n_v = np.clip(n_v, -limits.a_t_max_m_s2, limits.a_t_max_m_s2)
+    w = turn_rate_limit(v, limits)
+    return n_v, np.clip(n_psi, -w, w)
+
+
+def fw_derivative(
+    psi: FloatArray, v: FloatArray, n_v: FloatArray, n_psi: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Eq 12: (x', y') = v (cos psi, sin psi), v' = n_v, psi' = n_psi."""
+    return velocity(psi, v), n_v, n_psi
+
+
+def fw_euler_step(
+    q: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    n_v: FloatArray,
+    n_psi: FloatArray,
+    limits: Limits,
+    dt: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Spec 1.7 FW step: v <- clip(v + n_v dt), psi <- wrap(psi + n_psi dt), q += v e(psi) dt."""
+    v_new = np.clip(v + n_v * dt, limits.v_min_m_s, limits.v_max_m_s)
+    psi_new = wrap(psi + n_psi * dt)
+    return q + velocity(psi_new, v_new) * dt, psi_new, v_new
+
+
+def inner_loop_gain(control_dt_s: float, tau_s: float, inner_dt_s: float | None = None) -> float:
+    """Fraction of a held step a first-order inner loop closes in one control period."""
+    if not (control_dt_s > 0.0 and tau_s > 0.0):
+        raise ValueError(
+            f"inner_loop_gain: need control_dt > 0 and tau > 0, got {control_dt_s}, {tau_s}"
+        )
+    if inner_dt_s is None:
+        return 1.0 - math.exp(-control_dt_s / tau_s)
+    if not inner_dt_s > 0.0:
+        raise ValueError(f"inner_loop_gain: inner_dt_s must be > 0, got {inner_dt_s}")
+    steps = max(1, round(control_dt_s / inner_dt_s))
+    factor = 1.0 - min(1.0, inner_dt_s / tau_s)
+    return 1.0 - factor**steps
+
+
+@dataclass(frozen=True, slots=True)
+class Setpoint:
+    """What each aircraft is commanded: heading (ENU, CCW from east), airspeed, altitude."""
+
+    heading_rad: FloatArray  # (N,)
+    speed_m_s: FloatArray  # (N,)
+    altitude_m: FloatArray  # (N,)
+
+
+def setpoint_from_overload(
+    psi: FloatArray,
+    v: FloatArray,
+    n_v: FloatArray,
+    n_psi: FloatArray,
+    limits: Limits,
+    altitude_m: float,
+    control_dt_s: float,
+    heading_gain: float,
+    speed_gain: float,
+) -> Setpoint:
+    """Eqs 16-18 as a setpoint: heading = psi + n_psi T / gain, speed = v + n_v T / gain."""
+    heading = wrap(psi + n_psi * (control_dt_s / heading_gain))
+    speed = np.clip(v + n_v * (control_dt_s / speed_gain), limits.v_min_m_s, limits.v_max_m_s)
+    return Setpoint(heading, speed, np.full(psi.shape[0], float(altitude_m)))

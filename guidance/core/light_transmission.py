@@ -1,0 +1,281 @@
+"""The light transmission model (LTM): free angle, distance factor, P(U_i) (eqs 1-7, Def. 1).
+
+Everything works on a *pair list*: the (aircraft, obstacle) pairs within the detection range
+dr_max (eq 6), found densely for small fleets and with scipy's cKDTree for large ones, so a
+tick costs O(N k + M log M) instead of O(N M) when obstacles are far (range culling).
+Angles are radians CCW from +x (spec section 0).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+BoolArray = NDArray[np.bool_]
+
+TWO_PI = 2.0 * math.pi
+# Pairs below this many (N * M) are found densely; above, with a k-d tree (bench/bench_tick.py).
+DENSE_PAIR_LIMIT = 4096
+_GROUP_STRIDE = 16.0  # > 3*pi: keeps per-aircraft cumulative maxima apart in one array
+
+
+@dataclass(frozen=True, slots=True)
+class Pairs:
+    """(aircraft i, obstacle o) pairs with z_io <= reach, sorted by i (spec 1.1).
+
+    d = q_i - c_o, z = |d|; the pair list is the detected set O_i of eq 6 when reach = dr_max.
+    """
+
+    i: IntArray
+    o: IntArray
+    d: FloatArray
+    z: FloatArray
+
+    @property
+    def k(self) -> int:
+        return int(self.i.shape[0])
+
+
+def _check_points(q: FloatArray, name: str) -> FloatArray:
+    arr = np.asarray(q, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (n, 2), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite")
+    return arr
+
+
+def near_pairs(q: FloatArray, centre: FloatArray, reach_m: float) -> Pairs:
+    """Eq 6: the pairs with z_io = |q_i - c_o| <= reach_m (dense or k-d tree)."""
+    q = _check_points(q, "q")
+    centre = _check_points(centre, "obstacle centre")
+    if not (math.isfinite(reach_m) and reach_m >= 0.0):
+        raise ValueError(f"reach_m must be finite and >= 0, got {reach_m!r}")
+    n, m = q.shape[0], centre.shape[0]
+    if n == 0 or m == 0:
+        empty_i = np.zeros(0, dtype=np.intp)
+        return Pairs(empty_i, empty_i.copy(), np.zeros((0, 2)), np.zeros(0))
+    if n * m <= DENSE_PAIR_LIMIT:
+        d_all = q[:, None, :] - centre[None, :, :]
+        z2 = d_all[..., 0] * d_all[..., 0] + d_all[..., 1] * d_all[..., 1]
+        ii, oo = np.nonzero(z2 <= reach_m * reach_m)
+        d = d_all[ii, oo]
+        z = np.sqrt(z2[ii, oo])
+        return Pairs(ii.astype(np.intp), oo.astype(np.intp), d, z)
+    tree_q = cKDTree(q)
+    tree_c = cKDTree(centre)
+    sdm = tree_q.sparse_distance_matrix(tree_c, reach_m, output_type="ndarray")
+    ii = np.asarray(sdm["i"], dtype=np.intp)
+    oo = np.asarray(sdm["j"], dtype=np.intp)
+    order = np.lexsort((oo, ii))
+    ii, oo = ii[order], oo[order]
+    d = q[ii] - centre[oo]
+    z = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
+    return Pairs(ii, oo, d, z)
+
+
+def cone(pairs: Pairs, d_lim: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Eq 1 / D10: bearing beta_o and tangent half-angle alpha_o = asin(min(1, d_lim/z))."""
+    beta = np.arctan2(-pairs.d[:, 1], -pairs.d[:, 0])
+    ratio = np.minimum(1.0, d_lim[pairs.o] / np.maximum(pairs.z, 1e-12))
+    return beta, np.arcsin(ratio)
+
+
+@dataclass(frozen=True, slots=True)
+class FreeSector:
+    """The maximum free sector of each aircraft (eq 7 row 3 and 'maximum free motion angle').
+
+    angle: A(U_i) in [0, 2 pi]; a, b: pair indices of the obstacles bounding it (-1 if none);
+    start: the sector's start bearing (CCW from a to b); n_detected: n'.
+    """
+
+    angle: FloatArray
+    a: IntArray
+    b: IntArray
+    start: FloatArray
+    n_detected: IntArray
+
+
+def _groups(i_sorted: IntArray) -> tuple[IntArray, IntArray, IntArray]:
+    """First and last positions of each run of equal ids, and each element's run number."""
+    k = i_sorted.shape[0]
+    change = np.empty(k, dtype=bool)
+    change[0] = True
+    np.not_equal(i_sorted[1:], i_sorted[:-1], out=change[1:])
+    first = np.flatnonzero(change)
+    last = np.empty_like(first)
+    last[:-1] = first[1:] - 1
+    last[-1] = k - 1
+    run = np.cumsum(change) - 1
+    return first, last, run
+
+
+def max_free_sector(i: IntArray, lo: FloatArray, width: FloatArray, n: int) -> FreeSector:
+    """Eqs 1, 7 (D8): merge cones [lo, lo+width] on the circle per aircraft; largest free gap.
+
+    Vectorised: intervals sorted by (aircraft, start); a cumulative maximum of the ends (kept
+    apart per aircraft by a stride) merges overlapping cones; the part of the last cluster
+    that wraps past 2 pi covers the start of the circle.
+    """
+    angle = np.full(n, TWO_PI)
+    a_idx = np.full(n, -1, dtype=np.intp)
+    b_idx = np.full(n, -1, dtype=np.intp)
+    start = np.zeros(n)
+    count = np.bincount(i, minlength=n).astype(np.intp) if i.size else np.zeros(n, np.intp)
+    if i.size == 0:
+        return FreeSector(angle, a_idx, b_idx, start, count)
+    lo = np.mod(lo, TWO_PI)
+    order = np.lexsort((lo, i))
+    i_s = i[order]
+    lo_s = lo[order]
+    hi_s = lo_s + width[order]
+    key = i_s * _GROUP_STRIDE
+    hk = hi_s + key
+    cum = np.maximum.accumulate(hk)
+    ends = cum - key
+    pos = np.arange(i_s.shape[0])
+    setter = np.maximum.accumulate(np.where(hk == cum, pos, 0))
+    first, last, run = _groups(i_s)
+    overflow = ends[last] - TWO_PI  # how far the last cluster wraps past 2 pi
+    ovf = overflow[run]
+    setter_last = setter[last][run]
+    nxt = np.minimum(pos + 1, pos.shape[0] - 1)
+    is_last = np.zeros(pos.shape[0], dtype=bool)
+    is_last[last] = True
+    gap_begin = np.where(ovf > ends, ovf, ends)
+    gap_a = np.where(ovf > ends, setter_last, setter)
+    gap = np.where(is_last, lo_s[first][run] + TWO_PI - ends, lo_s[nxt] - gap_begin)
+    gap_b = np.where(is_last, first[run], nxt)
+    gap_begin = np.where(is_last, ends, gap_begin)
+    best = np.lexsort((gap, run))[last]
+    ids = i_s[first]
+    angle[ids] = np.clip(gap[best], 0.0, TWO_PI)
+    a_idx[ids] = order[gap_a[best]]
+    b_idx[ids] = order[gap_b[best]]
+    start[ids] = np.mod(gap_begin[best], TWO_PI)
+    return FreeSector(angle, a_idx, b_idx, start, count)
+
+
+def distance_to_gap(
+    q: FloatArray,
+    heading: FloatArray,
+    pairs: Pairs,
+    centre: FloatArray,
+    sector: FreeSector,
+    dr_max_m: float,
+) -> FloatArray:
+    """Eq 5 with D9: Delta r = |q_i - B|, B = heading ray on segment [c_a, c_b], else the foot.
+
+    n' = 1 (or a = b): Delta r = z_ia. Clipped to [0, dr_max] (eq 6).
+    """
+    n = q.shape[0]
+    dr = np.full(n, dr_max_m)
+    has = sector.a >= 0
+    if not np.any(has):
+        return dr
+    idx = np.flatnonzero(has)
+    pa, pb = sector.a[idx], sector.b[idx]
+    za = pairs.z[pa]
+    ca, cb = centre[pairs.o[pa]], centre[pairs.o[pb]]
+    qi = q[idx]
+    seg = cb - ca
+    h = np.stack((np.cos(heading[idx]), np.sin(heading[idx])), axis=1)
+    w = ca - qi
+    # ray q + t h meets ca + s seg: solve [h, -seg] [t, s]^T = w
+    den = h[:, 0] * (-seg[:, 1]) - h[:, 1] * (-seg[:, 0])
+    safe = np.where(np.abs(den) > 1e-12, den, 1.0)
+    t = (w[:, 0] * (-seg[:, 1]) - w[:, 1] * (-seg[:, 0])) / safe
+    s = (h[:, 0] * w[:, 1] - h[:, 1] * w[:, 0]) / safe
+    hit = (np.abs(den) > 1e-12) & (t >= 0.0) & (s >= 0.0) & (s <= 1.0)
+    seg2 = np.maximum(seg[:, 0] ** 2 + seg[:, 1] ** 2, 1e-24)
+    s_foot = np.clip(-(w[:, 0] * seg[:, 0] + w[:, 1] * seg[:, 1]) / seg2, 0.0, 1.0)
+    foot = ca + s_foot[:, None] * seg - qi
+    d_foot = np.sqrt(foot[:, 0] ** 2 + foot[:, 1] ** 2)
+    d_ray = np.abs(t)  # |h| = 1
+    value = np.where(hit, d_ray, d_foot)
+    same = pairs.o[pa] == pairs.o[pb]
+    value = np.where(same, za, value)
+    dr[idx] = np.clip(value, 0.0, dr_max_m)
+    return dr
+
+
+def transmission(
+    angle: FloatArray,
+    delta_r: FloatArray,
+    n_detected: IntArray,
+    collided: BoolArray,
+    delta: float,
+    dr_max_m: float,
+    normalize: bool = True,
+) -> FloatArray:
+    """Eqs 3-7 with D6 and Def. 1: P = (A/2pi) exp(-delta (dr_max - dr)); 1 if n'=0; 0 on collision.
+
+    normalize=False restores eq 7 as printed, P = (A/2pi) exp(delta dr) (spec D6).
+    """
+    dr = np.clip(delta_r, 0.0, dr_max_m)
+    xi = np.exp(-delta * (dr_max_m - dr)) if normalize else np.exp(delta * dr)
+    p = np.clip(angle, 0.0, TWO_PI) / TWO_PI * xi
+    p = np.where(n_detected == 0, 1.0, p)
+    return np.where(collided, 0.0, p)
+
+
+@dataclass(frozen=True, slots=True)
+class LtmResult:
+    """P(U_i) and what it was made from, per aircraft."""
+
+    p: FloatArray
+    free_angle: FloatArray
+    delta_r: FloatArray
+    n_detected: IntArray
+    collided: BoolArray  # Def. 1: some z_io <= d_lim (a safety violation)
+    sector: FreeSector
+
+
+def light_transmission(
+    q: FloatArray,
+    heading: FloatArray,
+    pairs: Pairs,
+    centre: FloatArray,
+    d_lim: FloatArray,
+    delta: float,
+    dr_max_m: float,
+    normalize: bool = True,
+) -> LtmResult:
+    """Eqs 1-7, Def. 1: free angle (n' = 0, 1, >= 2), distance factor and P for every aircraft."""
+    n = q.shape[0]
+    beta, alpha = cone(pairs, d_lim)
+    sector = max_free_sector(pairs.i, beta - alpha, 2.0 * alpha, n)
+    dr = distance_to_gap(q, heading, pairs, centre, sector, dr_max_m)
+    inside = pairs.z <= d_lim[pairs.o]
+    collided = np.bincount(pairs.i[inside], minlength=n) > 0 if pairs.k else np.zeros(n, dtype=bool)
+    p = transmission(sector.angle, dr, sector.n_detected, collided, delta, dr_max_m, normalize)
+    return LtmResult(p, sector.angle, dr, sector.n_detected, collided, sector)
+
+
+def filter_transmission(p_f: FloatArray, p: FloatArray, dt_s: float, tau_s: float) -> FloatArray:
+    """D11: first-order low-pass P_f += (dt/tau)(P - P_f); a P = 0 is applied at once."""
+    if not (math.isfinite(dt_s) and dt_s >= 0.0) or not tau_s > 0.0:
+        raise ValueError(f"filter_transmission: need dt >= 0 and tau > 0, got {dt_s}, {tau_s}")
+    gain = min(1.0, dt_s / tau_s)
+    out = p_f + gain * (p - p_f)
+    return np.where(p <= 0.0, 0.0, out)
+
+
+def ltm_weights(
+    p_f: FloatArray, k_p: FloatArray, p_floor: float, w_cap: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Eqs 8-10 (D7): w1 = 1 + k_p1 P, w2 = min(cap, 1 + k_p2/max(P, floor)), w3 likewise.
+
+    k_p is (N, 3) (per aircraft, since Alg. 1 boosts one aircraft at a time).
+    """
+    pf = np.maximum(p_f, p_floor)
+    w1 = 1.0 + k_p[:, 0] * p_f
+    w2 = np.minimum(w_cap, 1.0 + k_p[:, 1] / pf)
+    w3 = np.minimum(w_cap, 1.0 + k_p[:, 2] / pf)
+    return w1, w2, w3

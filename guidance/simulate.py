@@ -1,0 +1,147 @@
+"""The offline fast-time runner: the core at the control rate against `vehicle_sim.world`.
+
+No network and no clock: the law ticks every 1/control_rate_hz of simulated time, the plant
+(fw_step under its simulated inner loop, or di_step) steps at physics_dt_s in between, and
+the run goes as fast as the machine does. Deterministic: the same scenario and seed give the
+same trajectory bit for bit. Arrived aircraft are frozen (spec D22: handed to loiter) and
+stay visible to the others; the run ends at duration_s or when every aircraft has arrived.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from guidance.core.formation_law import GuidanceLaw
+from guidance.core.params import Plant
+from guidance.core.scenario import Scenario
+from guidance.trajectory import FlightEvent, Trajectory
+from vehicle_sim.world import AirframeLimits, ObstacleField, PlantState, contacts, di_step, fw_step
+
+
+def airframe_limits(scenario: Scenario) -> AirframeLimits:
+    """The simulated airframe with the scenario's limits (eqs 18-19) and default inner loop."""
+    lim = scenario.limits
+    return AirframeLimits(
+        v_min_m_s=lim.v_min_m_s,
+        v_max_m_s=lim.v_max_m_s,
+        w_max_rad_s=lim.w_max_rad_s,
+        r_min_m=lim.r_min_m,
+        n_max_m_s2=lim.n_max_m_s2,
+        a_t_max_m_s2=lim.a_t_max_m_s2,
+        a_di_m_s2=lim.a_di_m_s2,
+    )
+
+
+def make_law(scenario: Scenario, airframe: AirframeLimits | None = None) -> GuidanceLaw:
+    """The guidance law of a scenario, its setpoint lead matched to the simulated inner loop."""
+    af = airframe or airframe_limits(scenario)
+    return GuidanceLaw(
+        scenario.formation,
+        scenario.params,
+        scenario.limits,
+        scenario.method,
+        scenario.plant,
+        1.0 / scenario.control_rate_hz,
+        tau_heading_s=af.tau_heading_s,
+        tau_speed_s=af.tau_speed_s,
+        inner_dt_s=scenario.physics_dt_s,
+        altitude_m=scenario.altitude_m,
+    )
+
+
+def simulate(
+    scenario: Scenario,
+    *,
+    seed: int = 0,
+    position_noise_m: float = 0.0,
+    progress: Callable[[float], None] | None = None,
+) -> Trajectory:
+    """Fly `scenario` in fast time; position_noise_m adds seeded noise to what the law sees."""
+    if not (np.isfinite(position_noise_m) and position_noise_m >= 0.0):
+        raise ValueError(f"position_noise_m must be >= 0, got {position_noise_m!r}")
+    rng = np.random.default_rng(seed)
+    af = airframe_limits(scenario)
+    law = make_law(scenario, af)
+    n = len(scenario.ids)
+    control_dt = 1.0 / scenario.control_rate_hz
+    substeps = max(1, round(control_dt / scenario.physics_dt_s))
+    dt = control_dt / substeps
+    ticks = int(np.floor(scenario.duration_s / control_dt + 1e-9)) + 1
+    world = ObstacleField(scenario.obstacles.centre, scenario.obstacles.radius)
+    d_coll = scenario.params.d_coll_u_m
+    alt = np.full(n, scenario.altitude_m)
+    plant = PlantState.initial(scenario.start.q, scenario.start.psi, scenario.start.v, alt)
+    law_state = law.initial_state(plant.q, 0.0)
+
+    t_s = np.empty(ticks)
+    q_s = np.empty((ticks, n, 2))
+    psi_s = np.empty((ticks, n))
+    v_s = np.empty((ticks, n))
+    hdg_s = np.empty((ticks, n))
+    spd_s = np.empty((ticks, n))
+    gam_s = np.empty((ticks, 2))
+    events: list[FlightEvent] = []
+    touching_o: set[tuple[int, int]] = set()
+    touching_a: set[tuple[int, int]] = set()
+    fw = scenario.plant == Plant.FW
+    k = 0
+    for k in range(ticks):
+        t = k * control_dt
+        seen = plant.q
+        if position_noise_m > 0.0:
+            seen = plant.q + rng.normal(0.0, position_noise_m, size=plant.q.shape)
+        law_state, out = law.tick(law_state, seen, plant.psi, plant.v, scenario.obstacles, t)
+        for ev in out.events:
+            events.append(FlightEvent(t, ev.aircraft, ev.kind, ev.detail))
+        flying = ~out.arrived
+        t_s[k] = t
+        q_s[k] = plant.q
+        psi_s[k] = plant.psi
+        v_s[k] = plant.v
+        hdg_s[k] = np.where(flying, out.setpoint.heading_rad, np.nan)
+        spd_s[k] = np.where(flying, out.setpoint.speed_m_s, np.nan)
+        gam_s[k] = out.diagnostics.q_gamma
+        if progress is not None:
+            progress(min(1.0, t / scenario.duration_s))
+        if not np.any(flying) or k == ticks - 1:
+            break
+        for _ in range(substeps):
+            if fw:
+                plant = fw_step(
+                    plant,
+                    out.setpoint.heading_rad,
+                    out.setpoint.speed_m_s,
+                    out.setpoint.altitude_m,
+                    af,
+                    dt,
+                    active=flying,
+                )
+            else:
+                plant = di_step(plant, out.u, af, dt, active=flying)
+            hit = contacts(plant.q, world, d_coll)
+            now_o = {(int(a), int(b)) for a, b in hit.obstacle}
+            now_a = {(int(a), int(b)) for a, b in hit.aircraft}
+            for i, o in sorted(now_o - touching_o):
+                events.append(FlightEvent(plant.t, i, "collision", f"obstacle {o}"))
+            for i, j in sorted(now_a - touching_a):
+                events.append(FlightEvent(plant.t, i, "collision", f"aircraft {j}"))
+            touching_o, touching_a = now_o, now_a
+    end = k + 1
+    if progress is not None:
+        progress(1.0)
+    return Trajectory(
+        ids=scenario.ids,
+        t=t_s[:end].copy(),
+        q=q_s[:end].copy(),
+        psi=psi_s[:end].copy(),
+        v=v_s[:end].copy(),
+        heading_cmd=hdg_s[:end].copy(),
+        speed_cmd=spd_s[:end].copy(),
+        gamma=gam_s[:end].copy(),
+        arrival_t=law_state.arrival_t.copy(),
+        stalls=law_state.stalls.astype(np.int64),
+        escapes=law_state.escapes.astype(np.int64),
+        events=tuple(events),
+    )
