@@ -150,6 +150,7 @@ class Where:
     lon_deg: float
     alt_rel_m: float
     time_boot_ms: int
+    alt_amsl_m: float = math.nan
 
 
 def _offset_latlon(
@@ -343,7 +344,12 @@ class Px4Adapter(Adapter):
     The point lies `lookahead_s` seconds of flight ahead at the commanded speed (at least
     `min_lookahead_m`), carried with the velocity vector of the commanded course and speed,
     as SET_POSITION_TARGET_GLOBAL_INT in the relative-altitude frame (so no assumption about
-    PX4's local-frame origin is needed).
+    PX4's local-frame origin is needed). With position + velocity PX4's fixed-wing
+    controller follows the line through the point along the velocity (navigatePathTangent);
+    the line passes through the aircraft, so the course flown is the commanded heading.
+    PX4 takes no speed from an offboard setpoint (it resets the cruise speed to trim on each
+    one, FixedwingPositionControl.cpp), so the speed goes as PARAM_SET FW_AIRSPD_TRIM when it
+    changes (and once a second), which PX4 applies at once.
     """
 
     kind = AutopilotKind.PX4
@@ -359,6 +365,18 @@ class Px4Adapter(Adapter):
         super().__init__(target_system, target_component)
         self.lookahead_s = lookahead_s
         self.min_lookahead_m = min_lookahead_m
+        self._last_speed: float | None = None
+        self._last_refresh_ms = -(10**9)
+
+    def speed_message(self, speed_m_s: float) -> mavlink.MAVLink_message:
+        """PARAM_SET FW_AIRSPD_TRIM (REAL32): PX4's cruise airspeed in offboard."""
+        return mavlink.MAVLink_param_set_message(
+            self.target_system,
+            self.target_component,
+            b"FW_AIRSPD_TRIM",
+            float(speed_m_s),
+            mavlink.MAV_PARAM_TYPE_REAL32,
+        )
 
     def guided_mode(self) -> CommandSpec:
         return set_mode_params(PX4_MAIN_OFFBOARD)
@@ -370,12 +388,15 @@ class Px4Adapter(Adapter):
         return set_mode_params(PX4_MAIN_AUTO, PX4_AUTO_RTL)
 
     def takeoff(self, where: Where, alt_rel_m: float) -> list[CommandSpec]:
-        # PX4: arm, then MAV_CMD_NAV_TAKEOFF (param7 altitude; NaN lat/lon = here).
+        # PX4: arm, then MAV_CMD_NAV_TAKEOFF; param7 is AMSL (NaN lat/lon: here).
+        home_amsl = where.alt_amsl_m - where.alt_rel_m
+        if not math.isfinite(home_amsl):
+            raise ValueError("PX4 takeoff needs the aircraft's AMSL altitude")
         return [
             arm_command(True),
             CommandSpec(
                 mavlink.MAV_CMD_NAV_TAKEOFF,
-                (0, 0, 0, math.nan, math.nan, math.nan, alt_rel_m),
+                (0, 0, 0, math.nan, math.nan, math.nan, home_amsl + alt_rel_m),
                 "TAKEOFF",
             ),
         ]
@@ -423,7 +444,14 @@ class Px4Adapter(Adapter):
             0.0,
             0.0,
         )
-        return [msg]
+        out = [msg]
+        refresh = where.time_boot_ms - self._last_refresh_ms >= 1000
+        if refresh or self._last_speed is None or abs(speed_m_s - self._last_speed) > 0.01:
+            out.append(self.speed_message(speed_m_s))
+            self._last_speed = speed_m_s
+            if refresh:
+                self._last_refresh_ms = where.time_boot_ms
+        return out
 
 
 def make_adapter(kind: AutopilotKind, target_system: int, target_component: int = 1) -> Adapter:

@@ -15,7 +15,7 @@ import logging
 import math
 import time
 from collections.abc import AsyncIterator, Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -41,6 +41,8 @@ class LinkLike(Protocol):
     def add_handler(self, system_id: int, handler: Callable[[Any], None]) -> None: ...
 
     def send(self, msg: Any, system_id: int | None = None) -> None: ...
+
+    def set_message_interval(self, system_id: int, message_id: int, rate_hz: float) -> None: ...
 
     async def command_long(
         self,
@@ -87,7 +89,7 @@ class VehicleState:
         return self.time_boot_ms / 1000.0
 
     def where(self) -> Where:
-        return Where(self.lat_deg, self.lon_deg, self.alt_rel_m, self.time_boot_ms)
+        return Where(self.lat_deg, self.lon_deg, self.alt_rel_m, self.time_boot_ms, self.alt_amsl_m)
 
 
 @dataclass(frozen=True, slots=True)
@@ -509,7 +511,7 @@ class VehicleProxy:
         where = self.state.where()
         # Stamp with the projected vehicle clock so the adapter's refresh logic runs on it.
         now_ms = int(self.clock.now_s() * 1000.0)
-        where = Where(where.lat_deg, where.lon_deg, where.alt_rel_m, now_ms)
+        where = replace(where, time_boot_ms=now_ms)
         return adapter.setpoint(where, heading_rad, speed_m_s, alt_rel_m)
 
     def send_setpoint(self, heading_rad: float, speed_m_s: float, alt_rel_m: float) -> int:

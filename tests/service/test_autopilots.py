@@ -105,8 +105,11 @@ def test_px4_modes() -> None:
 @pytest.mark.parametrize("psi", [0.0, 0.7, 2.0, -2.5])
 def test_px4_setpoint_ahead_on_heading(psi: float) -> None:
     ad = Px4Adapter(5, lookahead_s=2.0, min_lookahead_m=2.0)
-    (msg,) = ad.setpoint(WHERE, psi, 3.0, 50.0)
+    msg, speed = ad.setpoint(WHERE, psi, 3.0, 50.0)
     m = roundtrip(msg)
+    sp = roundtrip(speed)
+    assert sp.get_type() == "PARAM_SET" and sp.param_id == "FW_AIRSPD_TRIM"
+    assert sp.param_value == pytest.approx(3.0) and sp.param_type == mavlink.MAV_PARAM_TYPE_REAL32
     assert m.get_type() == "SET_POSITION_TARGET_GLOBAL_INT"
     assert m.coordinate_frame == mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
     assert m.type_mask & mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE == 0
@@ -124,7 +127,7 @@ def test_px4_setpoint_ahead_on_heading(psi: float) -> None:
 
 
 def test_px4_short_lookahead_is_bounded_below() -> None:
-    (msg,) = Px4Adapter(5, lookahead_s=2.0, min_lookahead_m=2.0).setpoint(WHERE, 0.0, 0.1, 50.0)
+    msg, _ = Px4Adapter(5, lookahead_s=2.0, min_lookahead_m=2.0).setpoint(WHERE, 0.0, 0.1, 50.0)
     m = roundtrip(msg)
     east = (
         math.radians(m.lon_int / 1e7 - WHERE.lon_deg)
@@ -132,3 +135,22 @@ def test_px4_short_lookahead_is_bounded_below() -> None:
         * math.cos(math.radians(WHERE.lat_deg))
     )
     assert east == pytest.approx(2.0, abs=0.02)
+
+
+def test_px4_speed_sent_only_when_it_changes_or_each_second() -> None:
+    ad = Px4Adapter(5)
+    assert len(ad.setpoint(WHERE, 0.0, 3.0, 50.0)) == 2
+    t1 = Where(WHERE.lat_deg, WHERE.lon_deg, 50.0, WHERE.time_boot_ms + 50)
+    assert [m.get_type() for m in ad.setpoint(t1, 0.3, 3.0, 50.0)] == [
+        "SET_POSITION_TARGET_GLOBAL_INT"
+    ]
+    assert len(ad.setpoint(t1, 0.3, 3.5, 50.0)) == 2
+    t2 = Where(WHERE.lat_deg, WHERE.lon_deg, 50.0, WHERE.time_boot_ms + 1000)
+    assert len(ad.setpoint(t2, 0.3, 3.5, 50.0)) == 2
+
+
+def test_px4_takeoff_altitude_is_amsl() -> None:
+    where = Where(47.0, 8.0, 0.0, 0, alt_amsl_m=488.0)
+    arm, takeoff = Px4Adapter(5).takeoff(where, 50.0)
+    assert arm.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and arm.params[0] == 1.0
+    assert takeoff.command == mavlink.MAV_CMD_NAV_TAKEOFF and takeoff.params[6] == 538.0

@@ -208,8 +208,9 @@ def test_setpoint_needs_heartbeat_and_position() -> None:
     with pytest.raises(VehicleStateError, match="position"):
         v.send_setpoint(0.0, 2.0, 50.0)
     reg.handlers[1](gpi(100, 47.0, 8.0, 1, 0, 0))
-    assert v.send_setpoint(0.0, 2.0, 50.0) == 1
-    ((msg, sysid),) = reg.sent
+    assert v.send_setpoint(0.0, 2.0, 50.0) == 2  # the setpoint and the PX4 speed parameter
+    (msg, sysid), (speed, _) = reg.sent
     assert sysid == 1 and msg.get_type() == "SET_POSITION_TARGET_GLOBAL_INT"
+    assert speed.get_type() == "PARAM_SET"
     with pytest.raises(ValueError, match="not finite"):
         v.send_setpoint(math.nan, 2.0, 50.0)

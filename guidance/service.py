@@ -1,0 +1,1133 @@
+"""The guidance service: flies a mission's formation over MAVLink with the LTM-APF law.
+
+One asyncio process. Per aircraft: wait for heartbeat and a valid position -> (arm and take
+off, if the mission says so) -> enter the autopilot's guided interface -> formation flight
+-> at the target the mission's final action -> hand back. One control loop for the fleet
+runs at the mission's rate on the vehicles' own clock (`time_boot_ms`, so an accelerated
+simulator works): each tick takes the freshest state of every aircraft, converts it to the
+mission's local ENU frame, runs the core, and sends each aircraft its setpoint through its
+autopilot adapter. Observers (terminal view, MQTT bridge, recorder) receive snapshots and
+events; operator commands arrive on an asyncio.Queue drained between ticks.
+
+Faults: an aircraft silent for `link.heartbeat_timeout_s` (vehicle time) is LOST, taken
+out of the formation graph, and re-entered when it is heard again; a lost leader triggers
+the mission's `on_leader_lost` rule. `request_stop()` (SIGINT / SIGTERM) or an internal
+error: every aircraft is commanded to its final action (loiter or return) before `run`
+returns or raises, and the records are flushed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from contextlib import AsyncExitStack
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from guidance.core.scenario import Formation, Obstacles, Scenario
+from guidance.errors import GuidanceError
+from guidance.events import (
+    AircraftStatus,
+    EventKind,
+    FleetObserver,
+    FleetSnapshot,
+    OperatorCommand,
+    Phase,
+    ServiceEvent,
+)
+from guidance.geo import LocalFrame
+from guidance.mavlink.autopilots import (
+    PX4_PRE_OFFBOARD_STREAM_S,
+    AutopilotKind,
+)
+from guidance.mavlink.errors import LinkError
+from guidance.mavlink.urls import ConnectionUrl
+from guidance.mavlink.vehicle import VehicleProxy, VehicleStateError
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+
+MSG_GLOBAL_POSITION_INT = 33
+MSG_ATTITUDE = 30
+MSG_OBSTACLE_DISTANCE = 330
+
+
+class ServiceError(GuidanceError):
+    """The service cannot fly the mission as configured (names the aircraft and the reason)."""
+
+
+# ---- configuration ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class AircraftConfig:
+    id: str
+    system_id: int
+    url: ConnectionUrl
+    autopilot: AutopilotKind | None  # None: detect from the heartbeat ("auto")
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    """Everything the service needs, converted once from the mission (see `from_mission`)."""
+
+    scenario: Scenario
+    aircraft: tuple[AircraftConfig, ...]
+    origin_lat_deg: float
+    origin_lon_deg: float
+    origin_alt_m: float = 0.0
+    heartbeat_timeout_s: float = 3.0
+    command_timeout_s: float = 1.0
+    command_retries: int = 3
+    connect_timeout_s: float = 10.0  # wall seconds to hear every aircraft at start
+    signing_key: bytes | None = None
+    on_leader_lost: str = "new_leader"  # or "loiter_all"
+    final_action: str = "loiter"  # or "return"
+    takeoff: bool = False
+    takeoff_alt_m: float = 50.0
+    sense_obstacles: bool = False
+    time_scale: float | None = None  # vehicle seconds per wall second, if known (sim --speed)
+    stale_after_s: float = 0.25  # a state older than this (vehicle time) counts as stale
+    max_duration_s: float | None = None  # default: the scenario's duration_s
+    out_dir: Path | None = None
+
+    def __post_init__(self) -> None:
+        seen: dict[tuple[str, int], str] = {}
+        for a in self.aircraft:
+            key = (a.url.text, a.system_id)
+            if key in seen:
+                raise ServiceError(
+                    f"aircraft {seen[key]} and {a.id} both use system id {a.system_id} on "
+                    f"{a.url.text}: each aircraft needs its own MAVLink system id"
+                )
+            seen[key] = a.id
+        if self.on_leader_lost not in ("new_leader", "loiter_all"):
+            raise ServiceError(
+                f"on_leader_lost must be new_leader or loiter_all, got {self.on_leader_lost!r}"
+            )
+        if self.final_action not in ("loiter", "return"):
+            raise ServiceError(f"final_action must be loiter or return, got {self.final_action!r}")
+
+    @staticmethod
+    def from_mission(mission: Any, **overrides: Any) -> ServiceConfig:
+        """Build from a `guidance.mission.Mission` (typed sections), with field overrides."""
+        from guidance.mavlink.signing import load_key
+
+        key = None
+        if mission.link.signing is not None:
+            key = load_key(mission.link.signing.key_env, mission.link.signing.key_file)
+        aircraft = tuple(
+            AircraftConfig(
+                a.id,
+                a.system_id,
+                ConnectionUrl.parse(a.url),
+                None if a.autopilot == "auto" else AutopilotKind(a.autopilot),
+            )
+            for a in mission.aircraft
+        )
+        cfg = ServiceConfig(
+            scenario=mission.to_scenario(),
+            aircraft=aircraft,
+            origin_lat_deg=mission.origin.lat_deg,
+            origin_lon_deg=mission.origin.lon_deg,
+            origin_alt_m=mission.origin.alt_m,
+            heartbeat_timeout_s=mission.link.heartbeat_timeout_s,
+            command_timeout_s=mission.link.command_timeout_s,
+            command_retries=mission.link.command_retries,
+            signing_key=key,
+            on_leader_lost=mission.on_leader_lost,
+            final_action=mission.final_action,
+            takeoff=mission.takeoff.enabled,
+            takeoff_alt_m=mission.takeoff.altitude_m,
+            sense_obstacles=mission.sensing.obstacle_distance,
+        )
+        return replace(cfg, **overrides) if overrides else cfg
+
+
+# ---- per-aircraft bookkeeping -----------------------------------------------------------
+
+
+@dataclass
+class Slot:
+    """One aircraft in the service."""
+
+    index: int
+    cfg: AircraftConfig
+    proxy: VehicleProxy
+    phase: Phase = Phase.CONNECTING
+    last_seq: int = -1  # the sample used on the previous tick
+    stale_ticks: int = 0
+    lost_count: int = 0
+    heading_cmd: float = math.nan
+    speed_cmd: float = math.nan
+    task: asyncio.Task[None] | None = None
+    error: BaseException | None = None
+    guided_since_wall: float | None = None
+
+
+@dataclass
+class TickStats:
+    """Timing of the control loop, for the benchmarks (wall seconds)."""
+
+    ticks: int = 0
+    missed: int = 0
+    lateness_s: list[float] = field(default_factory=list)  # wake-up vs scheduled
+    tick_to_wire_s: list[float] = field(default_factory=list)  # wake-up -> last setpoint sent
+    stale_samples: int = 0
+    keep: int = 100_000
+
+    def add(self, lateness: float, to_wire: float) -> None:
+        self.ticks += 1
+        if len(self.lateness_s) < self.keep:
+            self.lateness_s.append(lateness)
+            self.tick_to_wire_s.append(to_wire)
+
+
+@dataclass(frozen=True)
+class FlightResult:
+    """How a flight ended."""
+
+    reason: str  # "arrived", "duration", "stopped", "leader_lost", "aborted", "error"
+    t_s: float
+    phases: dict[str, Phase]
+    stats: TickStats
+    trajectory: Any  # guidance.trajectory.Trajectory or None (no formation tick ran)
+
+
+class Law:
+    """Holder of the core law and its state; formation changes keep the state (core API)."""
+
+    def __init__(self, scenario: Scenario, formation: Formation, q0: FloatArray, t0: float) -> None:
+        from guidance.core.formation_law import GuidanceLaw
+
+        self.impl = GuidanceLaw(
+            formation,
+            scenario.params,
+            scenario.limits,
+            scenario.method,
+            scenario.plant,
+            1.0 / scenario.control_rate_hz,
+            altitude_m=scenario.altitude_m,
+        )
+        self.state: Any = self.impl.initial_state(q0, t0)
+
+    def tick(
+        self,
+        q: FloatArray,
+        psi: FloatArray,
+        v: FloatArray,
+        obstacles: Obstacles,
+        t: float,
+        active: NDArray[np.bool_],
+    ) -> Any:
+        if math.isfinite(self.state.t) and t <= self.state.t:
+            t = self.state.t + 1e-6  # the projected vehicle clock may step back a little
+        self.state, out = self.impl.tick(self.state, q, psi, v, obstacles, t, active=active)
+        return out
+
+    def set_formation(self, formation: Formation, reset_arrival: bool) -> None:
+        self.impl = self.impl.with_formation(formation)
+        if reset_arrival:
+            n = formation.n
+            self.state = replace(
+                self.state, arrived=np.zeros(n, dtype=bool), arrival_t=np.full(n, np.nan)
+            )
+
+    def gamma(self) -> FloatArray:
+        if not math.isfinite(self.state.t):
+            return np.asarray(self.state.gamma_anchor, dtype=np.float64)
+        q_gamma, _, _ = self.impl.gamma(self.state, self.state.t)
+        return np.asarray(q_gamma, dtype=np.float64)
+
+    @property
+    def arrival_t(self) -> FloatArray:
+        return np.asarray(self.state.arrival_t, dtype=np.float64)
+
+
+# ---- the service --------------------------------------------------------------------------
+
+
+TruthSource = Callable[[], tuple[FloatArray, FloatArray, FloatArray] | None]
+
+
+class FormationService:
+    """Flies one mission. `await service.run()`; `service.request_stop()` from a signal."""
+
+    def __init__(
+        self,
+        config: ServiceConfig,
+        *,
+        observers: Sequence[FleetObserver] = (),
+        commands: asyncio.Queue[OperatorCommand] | None = None,
+        truth: TruthSource | None = None,
+        link_factory: Callable[..., Any] | None = None,
+    ) -> None:
+        self.config = config
+        self.scenario = config.scenario
+        self.observers = list(observers)
+        self.commands = commands
+        self.truth = truth
+        self._link_factory = link_factory
+        self.frame = LocalFrame(config.origin_lat_deg, config.origin_lon_deg, config.origin_alt_m)
+        self.n = len(config.aircraft)
+        self.slots: list[Slot] = []
+        self.stats = TickStats()
+        self.formation = self.scenario.formation
+        self.known_obstacles: dict[str, tuple[float, float, float]] = {}
+        ids = self._obstacle_ids()
+        for k in range(self.scenario.obstacles.m):
+            c = self.scenario.obstacles.centre[k]
+            self.known_obstacles[ids[k]] = (
+                float(c[0]),
+                float(c[1]),
+                float(self.scenario.obstacles.radius[k]),
+            )
+        self.law: Law | None = None
+        self.t0_vehicle_s: float | None = None  # reference vehicle clock at formation start
+        self.t_s = 0.0
+        self.tick_no = 0
+        self._stop = asyncio.Event()
+        self._stop_reason = "stopped"
+        self._paused = False
+        self._arrived = np.zeros(self.n, dtype=bool)
+        self._samples: list[
+            tuple[float, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+        ] = []
+        self._events: list[ServiceEvent] = []
+        self._stalls = np.zeros(self.n, dtype=np.int64)
+        self._escapes = np.zeros(self.n, dtype=np.int64)
+        self._recorder: Any = None
+        self.links: dict[str, Any] = {}
+        self._unexpected: dict[str, set[int]] = {}
+
+    def _obstacle_ids(self) -> list[str]:
+        return [f"o{k + 1}" for k in range(self.scenario.obstacles.m)]
+
+    # ---- observers --------------------------------------------------------------------
+
+    def add_observer(self, obs: FleetObserver) -> None:
+        self.observers.append(obs)
+
+    def _emit(self, kind: EventKind, aircraft: str | None, detail: str = "") -> None:
+        ev = ServiceEvent(self.t_s, kind, aircraft, detail)
+        self._events.append(ev)
+        log.info("t=%.2f %s %s %s", ev.t_s, kind.value, aircraft or "fleet", detail)
+        for o in self.observers:
+            try:
+                o.on_event(ev)
+            except Exception:  # an observer's bug must never stall or kill the flight
+                log.exception("observer %r failed on_event", o)
+
+    def _set_phase(self, slot: Slot, phase: Phase) -> None:
+        if slot.phase is not phase:
+            old = slot.phase
+            slot.phase = phase
+            self._emit(EventKind.PHASE, slot.cfg.id, f"{old.value}->{phase.value}")
+
+    # ---- lifecycle ----------------------------------------------------------------------
+
+    def request_stop(self, reason: str = "stopped") -> None:
+        """Ask the flight to end: every aircraft gets its final action, records are flushed."""
+        if not self._stop.is_set():
+            self._stop_reason = reason
+            self._stop.set()
+
+    async def run(self) -> FlightResult:
+        """Connect, fly, hand back. Raises ServiceError / LinkError on a start-up failure
+        (after handing back whatever was already flying)."""
+        from guidance.mavlink.link import MavlinkLink
+
+        factory = self._link_factory or MavlinkLink.open
+        cfg = self.config
+        async with AsyncExitStack() as stack:
+            signing = None
+            if cfg.signing_key is not None:
+                from guidance.mavlink.signing import SigningConfig
+
+                signing = SigningConfig(key=cfg.signing_key, link_id=0)
+            by_url: dict[str, list[AircraftConfig]] = {}
+            for a in cfg.aircraft:
+                by_url.setdefault(a.url.text, []).append(a)
+            scale = cfg.time_scale or 1.0
+            for url_text, group in by_url.items():
+                tlog = None
+                if cfg.out_dir is not None:
+                    from guidance.mavlink.tlog import TlogWriter
+
+                    name = "_".join(a.id for a in group)
+                    tlog = stack.enter_context(TlogWriter(cfg.out_dir / f"{name}.tlog"))
+                link = await stack.enter_async_context(
+                    factory(
+                        group[0].url,
+                        source_system=255,
+                        source_component=190,
+                        signing=signing,
+                        tlog=tlog,
+                        # 1 Hz of the vehicles' clock: ArduPlane's GCS failsafe listens for it
+                        heartbeat_hz=1.0 * scale,
+                    )
+                )
+                self.links[url_text] = link
+                known = {a.system_id for a in group}
+                seen = self._unexpected.setdefault(url_text, set())
+
+                def _new(
+                    sysid: int, _msg: Any, known: set[int] = known, seen: set[int] = seen
+                ) -> None:
+                    if sysid not in known and sysid != 255:
+                        seen.add(sysid)
+
+                link.on_new_system(_new)
+            for k, a in enumerate(cfg.aircraft):
+                proxy = VehicleProxy(
+                    self.links[a.url.text],
+                    a.system_id,
+                    name=a.id,
+                    url=a.url.text,
+                    expected=a.autopilot,
+                    time_scale=cfg.time_scale,
+                    command_timeout_s=cfg.command_timeout_s,
+                    command_retries=cfg.command_retries,
+                )
+                self.slots.append(Slot(k, a, proxy))
+            if cfg.out_dir is not None:
+                self._recorder = _StreamingCsv(cfg.out_dir / "trajectories.csv", self.scenario.ids)
+                stack.callback(self._recorder.close)
+            return await self._fly()
+
+    async def _fly(self) -> FlightResult:
+        loop_task = asyncio.create_task(self._control_loop(), name="control-loop")
+        reason = "stopped"
+        try:
+            try:
+                await self._bring_up_all()
+            except BaseException:
+                loop_task.cancel()
+                raise
+            stop_wait = asyncio.create_task(self._stop.wait())
+            done, _ = await asyncio.wait(
+                {loop_task, stop_wait}, return_when=asyncio.FIRST_COMPLETED
+            )
+            stop_wait.cancel()
+            if loop_task in done:
+                exc = loop_task.exception()
+                if exc is not None:
+                    raise exc
+                reason = loop_task.result()
+            else:
+                reason = self._stop_reason
+                loop_task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await loop_task
+        except BaseException as exc:
+            if not isinstance(
+                exc, (asyncio.CancelledError, KeyboardInterrupt, LinkError, ServiceError)
+            ):
+                log.exception("internal error: handing back every aircraft")
+            reason = "error"
+            await self._hand_back_all(shielded=True)
+            self._finish(reason)
+            raise
+        await self._hand_back_all(shielded=True)
+        return self._finish(reason)
+
+    async def _bring_up_all(self) -> None:
+        for s in self.slots:
+            s.task = asyncio.create_task(self._bring_up(s), name=f"bring-up-{s.cfg.id}")
+        results = await asyncio.gather(
+            *(s.task for s in self.slots if s.task), return_exceptions=True
+        )
+        errors = [r for r in results if isinstance(r, BaseException)]
+        if errors:
+            for e in errors:
+                if isinstance(e, asyncio.CancelledError):
+                    raise e
+            first = errors[0]
+            if len(errors) > 1:
+                log.error(
+                    "start-up failed for %d aircraft: %s", len(errors), "; ".join(map(str, errors))
+                )
+            raise first
+        # everyone is in the guided interface: the law starts now, from where they are
+        self._start_law()
+
+    async def _bring_up(self, slot: Slot) -> None:
+        cfg, p = self.config, slot.proxy
+        try:
+            await p.wait_heartbeat(cfg.connect_timeout_s)
+        except LinkError as exc:
+            heard = self._unexpected.get(slot.cfg.url.text, set())
+            if heard:
+                raise ServiceError(
+                    f"{slot.cfg.id}: {exc}; on that endpoint system id(s) "
+                    f"{', '.join(map(str, sorted(heard)))} answered instead: check the mission's "
+                    "system_id for this aircraft"
+                ) from None
+            raise
+        assert p.kind is not None
+        if slot.cfg.autopilot is not None and slot.cfg.autopilot is not p.kind:
+            # adapt: the heartbeat is the truth about what is on the other end
+            self._emit(
+                EventKind.PHASE,
+                slot.cfg.id,
+                f"autopilot mismatch: mission says {slot.cfg.autopilot.value}, heartbeat says "
+                f"{p.kind.value}; using the {p.kind.value} adapter",
+            )
+            log.warning(
+                "%s: mission says autopilot %s, its HEARTBEAT says %s: using the %s adapter",
+                slot.cfg.id,
+                slot.cfg.autopilot.value,
+                p.kind.value,
+                p.kind.value,
+            )
+        await p.wait_position(cfg.connect_timeout_s)
+        rate = self.scenario.control_rate_hz
+        link = p.link
+        for msg_id, hz in ((MSG_GLOBAL_POSITION_INT, max(2.0 * rate, 10.0)), (MSG_ATTITUDE, rate)):
+            with contextlib.suppress(Exception):  # a stream the vehicle already sends faster
+                link.set_message_interval(slot.cfg.system_id, msg_id, hz)
+        if cfg.sense_obstacles:
+            with contextlib.suppress(Exception):
+                link.set_message_interval(slot.cfg.system_id, MSG_OBSTACLE_DISTANCE, 10.0)
+        assert p.heartbeat is not None
+        if cfg.takeoff and not p.heartbeat.armed:
+            self._set_phase(slot, Phase.TAKEOFF)
+            assert p.adapter is not None and p.state is not None
+            for spec in p.adapter.takeoff(p.state.where(), cfg.takeoff_alt_m):
+                await p.command(spec)
+            await self._wait_altitude(slot, 0.9 * cfg.takeoff_alt_m)
+        await self._enter_guided(slot)
+
+    async def _wait_altitude(self, slot: Slot, alt_m: float) -> None:
+        p = slot.proxy
+        deadline = time.monotonic() + max(
+            self.config.connect_timeout_s, 120.0 / (self.config.time_scale or 1.0)
+        )
+        while p.state is None or p.state.alt_rel_m < alt_m:
+            if time.monotonic() > deadline:
+                raise VehicleStateError(slot.cfg.system_id, f"did not climb to {alt_m:g} m")
+            await asyncio.sleep(0.02)
+
+    async def _enter_guided(self, slot: Slot) -> None:
+        """Into GUIDED / OFFBOARD. PX4: the loop streams setpoints first (phase ENTERING)."""
+        p = slot.proxy
+        assert p.adapter is not None
+        self._set_phase(slot, Phase.ENTERING)
+        if p.adapter.stream_before_mode:
+            # PX4 wants the stream for more than a second (its clock) before the switch
+            await asyncio.sleep(
+                PX4_PRE_OFFBOARD_STREAM_S / (self.config.time_scale or p.clock.scale)
+            )
+        last: BaseException | None = None
+        for _ in range(3):
+            try:
+                await p.set_guided()
+                await p.wait_mode(
+                    p.in_guided, 3.0 * self.config.command_timeout_s, "in the guided interface"
+                )
+                slot.guided_since_wall = time.monotonic()
+                return
+            except LinkError as exc:
+                last = exc
+                await asyncio.sleep(0.2 / (self.config.time_scale or 1.0))
+        assert last is not None
+        raise last
+
+    def _start_law(self) -> None:
+        q, _, _, _ = self._fleet_arrays(time.monotonic(), count=False)
+        ref = self._ref_slot()
+        self.t0_vehicle_s = ref.proxy.clock.now_s()
+        self.t_s = 0.0
+        self.law = Law(self.scenario, self.formation, q, 0.0)
+        for s in self.slots:
+            if s.phase is Phase.ENTERING:
+                self._set_phase(s, Phase.FORMATION)
+
+    def _ref_slot(self) -> Slot:
+        for s in self.slots:
+            if s.proxy.clock.known and s.phase is not Phase.LOST:
+                return s
+        return self.slots[0]
+
+    # ---- the control loop ---------------------------------------------------------------
+
+    def _mission_time(self) -> float:
+        ref = self._ref_slot()
+        if self.t0_vehicle_s is None or not ref.proxy.clock.known:
+            return 0.0
+        return ref.proxy.clock.now_s() - self.t0_vehicle_s
+
+    async def _control_loop(self) -> str:
+        """The fleet's tick, on the vehicles' clock. Returns the reason the flight ended."""
+        period = 1.0 / self.scenario.control_rate_hz
+        duration = self.config.max_duration_s or self.scenario.duration_s
+        next_vehicle_t: float | None = None
+        while True:
+            ref = self._ref_slot()
+            scale = self.config.time_scale or (
+                ref.proxy.clock.scale if ref.proxy.clock.known else 1.0
+            )
+            if ref.proxy.clock.known:
+                now_v = ref.proxy.clock.now_s()
+                if next_vehicle_t is None:
+                    next_vehicle_t = now_v
+                wait_wall = (next_vehicle_t - now_v) / scale
+                scheduled_wall = time.monotonic() + max(wait_wall, 0.0)
+            else:
+                wait_wall = period
+                scheduled_wall = time.monotonic() + wait_wall
+            if wait_wall > 0:
+                await asyncio.sleep(wait_wall)
+            wake = time.monotonic()
+            lateness = wake - scheduled_wall
+            if next_vehicle_t is not None:
+                next_vehicle_t += period
+                now_v = ref.proxy.clock.now_s(wake) if ref.proxy.clock.known else next_vehicle_t
+                if now_v > next_vehicle_t + period:  # fell behind by more than a period
+                    behind = int((now_v - next_vehicle_t) / period)
+                    self.stats.missed += behind
+                    next_vehicle_t += behind * period
+            self._drain_commands()
+            end = self._tick(wake)
+            self.stats.add(lateness, time.monotonic() - wake)
+            if end is not None:
+                return end
+            if self.law is not None and self.t_s >= duration:
+                return "duration"
+
+    def _fleet_arrays(
+        self, wall: float, count: bool = True
+    ) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+        """q (N,2), psi, v from the freshest samples; ok[i] False where no usable sample.
+
+        A sample not newer than the one used last tick, or older than `stale_after_s`, is
+        stale: it is counted and dead-reckoned to now along its own velocity (never passed
+        as a new measurement); one older than the heartbeat timeout is not used at all.
+        """
+        n = self.n
+        lat = np.zeros(n)
+        lon = np.zeros(n)
+        psi = np.zeros(n)
+        v = np.zeros(n)
+        ve = np.zeros(n)
+        vn = np.zeros(n)
+        age = np.zeros(n)
+        ok = np.zeros(n, dtype=bool)
+        for s in self.slots:
+            st = s.proxy.state
+            if st is None:
+                continue
+            a = s.proxy.state_age_s(wall)
+            if a > self.config.heartbeat_timeout_s:
+                continue
+            i = s.index
+            lat[i], lon[i] = st.lat_deg, st.lon_deg
+            psi[i], v[i] = st.course_rad, st.ground_speed_m_s
+            ve[i], vn[i] = st.v_east_m_s, st.v_north_m_s
+            age[i] = a
+            ok[i] = True
+            if count and (st.seq <= s.last_seq or a > self.config.stale_after_s):
+                s.stale_ticks += 1
+                self.stats.stale_samples += 1
+            s.last_seq = st.seq
+        x, y = self.frame.to_enu(lat, lon)
+        q = np.stack((np.asarray(x) + ve * age, np.asarray(y) + vn * age), axis=1)
+        q[~ok] = 0.0
+        return q, psi, v, ok
+
+    def _obstacles(self) -> Obstacles:
+        rows = list(self.known_obstacles.values())
+        if self.config.sense_obstacles:
+            rows.extend(self._sensed_obstacles())
+        if not rows:
+            return Obstacles.none()
+        arr = np.array(rows, dtype=np.float64)
+        return Obstacles(arr[:, :2], arr[:, 2])
+
+    def _sensed_obstacles(self) -> list[tuple[float, float, float]]:
+        """Discs fitted to runs of OBSTACLE_DISTANCE hits, minus those already known."""
+        out: list[tuple[float, float, float]] = []
+        for s in self.slots:
+            scan, st = s.proxy.scan, s.proxy.state
+            if scan is None or st is None or s.phase is Phase.LOST:
+                continue
+            x0, y0 = (float(c) for c in self.frame.to_enu(st.lat_deg, st.lon_deg))
+            out.extend(fit_discs(x0, y0, scan.bearing_rad, scan.range_m))
+        known = list(self.known_obstacles.values())
+        return [
+            d for d in out if all(math.hypot(d[0] - k[0], d[1] - k[1]) > k[2] + 0.5 for k in known)
+        ]
+
+    def _update_links(self, wall: float) -> None:
+        timeout = self.config.heartbeat_timeout_s
+        for s in self.slots:
+            if s.phase in (Phase.CONNECTING, Phase.TAKEOFF, Phase.HANDED_BACK):
+                continue
+            age = s.proxy.heartbeat_age_s(wall)
+            if s.phase is not Phase.LOST and age > timeout:
+                s.lost_count += 1
+                self._set_phase(s, Phase.LOST)
+                self._emit(EventKind.LINK_LOST, s.cfg.id, f"no heartbeat for {age:.1f} s")
+                if s.index == self.formation.leader and self.law is not None:
+                    self._leader_lost()
+            elif s.phase is Phase.LOST and age < timeout and s.proxy.state_age_s(wall) < timeout:
+                self._emit(EventKind.LINK_BACK, s.cfg.id)
+                self._set_phase(s, Phase.ENTERING)
+                s.task = asyncio.create_task(self._rejoin(s), name=f"rejoin-{s.cfg.id}")
+
+    async def _rejoin(self, slot: Slot) -> None:
+        try:
+            await self._enter_guided(slot)
+        except (LinkError, GuidanceError) as exc:
+            log.warning("%s: could not re-enter the guided interface: %s", slot.cfg.id, exc)
+            self._set_phase(slot, Phase.LOST)
+            return
+        if self._paused:
+            self._set_phase(slot, Phase.PAUSED)
+            with contextlib.suppress(LinkError):
+                await slot.proxy.loiter()
+        elif self.law is not None and slot.phase is Phase.ENTERING:
+            self._set_phase(slot, Phase.FORMATION)
+
+    def _leader_lost(self) -> None:
+        from guidance.core.formation_law import promote_leader
+
+        old = self.formation.leader
+        if self.config.on_leader_lost == "loiter_all":
+            self._emit(EventKind.LEADER_CHANGE, self.slots[old].cfg.id, "leader lost: all loiter")
+            self.request_stop("leader_lost")
+            return
+        active = np.array([s.phase in (Phase.FORMATION, Phase.ARRIVED) for s in self.slots])
+        active[old] = False
+        if not active.any():
+            self.request_stop("leader_lost")
+            return
+        # core rule: the active follower whose slot is nearest the old leader's takes over
+        self.formation = promote_leader(self.formation, active)
+        if self.law is not None:
+            self.law.set_formation(self.formation, reset_arrival=False)
+        new = self.formation.leader
+        self._emit(
+            EventKind.LEADER_CHANGE,
+            self.slots[new].cfg.id,
+            f"leader {self.slots[old].cfg.id} lost; {self.slots[new].cfg.id} leads",
+        )
+
+    def _change_formation(self, formation: Formation) -> None:
+        """A new target or new offsets: the law keeps its state, arrivals start over."""
+        self.formation = formation
+        self._arrived[:] = False
+        if self.law is not None:
+            self.law.set_formation(formation, reset_arrival=True)
+
+    def _tick(self, wall: float) -> str | None:
+        self.tick_no += 1
+        self._update_links(wall)
+        alt = self.scenario.altitude_m
+        q, psi, v, ok = self._fleet_arrays(wall)
+        # aircraft not yet under the law: PX4 needs the setpoint stream before and while in
+        # OFFBOARD ("keep your course"); ArduPlane loiters in GUIDED until its first heading
+        for s in self.slots:
+            p = s.proxy
+            if (
+                s.phase is Phase.ENTERING
+                and p.state is not None
+                and p.adapter is not None
+                and p.adapter.stream_before_mode
+            ):
+                with contextlib.suppress(LinkError, VehicleStateError):
+                    p.hold_course_setpoint(alt)
+        if self.law is None:
+            self._publish(q, psi, v)
+            return None
+        self.t_s = max(self.t_s, self._mission_time())
+        present = np.array([s.phase in (Phase.FORMATION, Phase.ARRIVED) for s in self.slots])
+        active = present & ok
+        heading = np.full(self.n, np.nan)
+        speed = np.full(self.n, np.nan)
+        if active.any() and not self._paused:
+            out = self.law.tick(q, psi, v, self._obstacles(), self.t_s, active)
+            sp = out.setpoint
+            heading = np.asarray(sp.heading_rad, dtype=np.float64).reshape(self.n).copy()
+            speed = np.asarray(sp.speed_m_s, dtype=np.float64).reshape(self.n).copy()
+            arrived = np.asarray(out.arrived, dtype=bool).reshape(self.n)
+            for s in self.slots:
+                i = s.index
+                if s.phase is not Phase.FORMATION or not active[i] or arrived[i]:
+                    heading[i] = speed[i] = np.nan
+                    continue
+                s.heading_cmd, s.speed_cmd = float(heading[i]), float(speed[i])
+                try:
+                    s.proxy.send_setpoint(s.heading_cmd, s.speed_cmd, alt)
+                except (LinkError, VehicleStateError, ValueError) as exc:
+                    log.warning("%s: setpoint not sent: %s", s.cfg.id, exc)
+            self._absorb_events(out)
+            for k in np.flatnonzero(arrived & ~self._arrived):
+                s = self.slots[int(k)]
+                self._arrived[k] = True
+                if s.phase is Phase.FORMATION:
+                    # core: an arrived aircraft gets no more commands; the service hands it
+                    # to the mission's final action (loiter at its slot, or return)
+                    self._set_phase(s, Phase.ARRIVED)
+                    self._spawn(self._final_action(s), f"arrived-{s.cfg.id}")
+        self._record(q, psi, v, heading, speed)
+        self._publish(q, psi, v)
+        busy = (Phase.FORMATION, Phase.ENTERING, Phase.PAUSED, Phase.CONNECTING, Phase.TAKEOFF)
+        if not any(s.phase in busy for s in self.slots) and any(
+            s.phase is Phase.ARRIVED for s in self.slots
+        ):
+            return "arrived"
+        return None
+
+    async def _final_action(self, s: Slot) -> None:
+        try:
+            if self.config.final_action == "return":
+                await s.proxy.return_home()
+            else:
+                await s.proxy.loiter()
+        except LinkError as exc:
+            log.error("%s: final action not confirmed: %s", s.cfg.id, exc)
+
+    def _absorb_events(self, out: Any) -> None:
+        for ev in getattr(out, "events", ()) or ():
+            kind = str(getattr(ev, "kind", ""))
+            i = int(getattr(ev, "aircraft", -1))
+            detail = str(getattr(ev, "detail", ""))
+            name = self.slots[i].cfg.id if 0 <= i < self.n else None
+            if kind == "stall":
+                if 0 <= i < self.n:
+                    self._stalls[i] += 1
+                self._emit(EventKind.STALL, name, detail)
+            elif kind == "escape_start":
+                if 0 <= i < self.n:
+                    self._escapes[i] += 1
+                self._emit(EventKind.ESCAPE_START, name, detail)
+            elif kind == "escape_end":
+                self._emit(EventKind.ESCAPE_END, name, detail)
+
+    # ---- records and observers ----------------------------------------------------------
+
+    def _record(
+        self, q: FloatArray, psi: FloatArray, v: FloatArray, heading: FloatArray, speed: FloatArray
+    ) -> None:
+        if self.truth is not None:
+            truth = self.truth()
+            if truth is not None:
+                q, psi, v = truth
+        gamma = self.law.gamma() if self.law is not None else np.full(2, np.nan)
+        sample = (self.t_s, q.copy(), psi.copy(), v.copy(), heading, speed, gamma)
+        if self._samples and sample[0] <= self._samples[-1][0]:
+            return  # the clock did not advance (no new telemetry): not a new sample
+        self._samples.append(sample)
+        if self._recorder is not None:
+            self._recorder.row(*sample)
+
+    def _status(
+        self, s: Slot, q: FloatArray, psi: FloatArray, v: FloatArray, wall: float
+    ) -> AircraftStatus:
+        st = s.proxy.state
+        i = s.index
+        goal = self.formation.target + self.formation.eps[i]
+        return AircraftStatus(
+            id=s.cfg.id,
+            system_id=s.cfg.system_id,
+            phase=s.phase,
+            lat_deg=st.lat_deg if st else math.nan,
+            lon_deg=st.lon_deg if st else math.nan,
+            alt_m=st.alt_rel_m if st else math.nan,
+            x_m=float(q[i, 0]),
+            y_m=float(q[i, 1]),
+            heading_rad=float(psi[i]),
+            speed_m_s=float(v[i]),
+            link_ok=s.phase is not Phase.LOST and s.proxy.heartbeat is not None,
+            last_seen_s=float(s.proxy.state_age_s(wall)),
+            distance_to_target_m=float(np.hypot(*(q[i] - goal))),
+        )
+
+    def formation_error(self, q: FloatArray) -> float:
+        """Eq. (23): e_F = max over active followers of ||q_i - q_l - eps_i||."""
+        lead = self.formation.leader
+        eps = np.asarray(self.formation.eps)
+        idx = [s.index for s in self.slots if s.index != lead and s.phase is Phase.FORMATION]
+        if not idx or self.slots[lead].phase is not Phase.FORMATION:
+            return math.nan
+        d = q[idx] - q[lead] - eps[idx]
+        return float(np.max(np.hypot(d[:, 0], d[:, 1])))
+
+    def _publish(self, q: FloatArray, psi: FloatArray, v: FloatArray) -> None:
+        if not self.observers:
+            return
+        wall = time.monotonic()
+        snap = FleetSnapshot(
+            t_s=self.t_s,
+            tick=self.tick_no,
+            aircraft=tuple(self._status(s, q, psi, v, wall) for s in self.slots),
+            formation_error_m=self.formation_error(q),
+        )
+        for o in self.observers:
+            try:
+                o.on_state(snap)
+            except Exception:
+                log.exception("observer %r failed on_state", o)
+
+    def trajectory(self) -> Any:
+        """The flight so far as a `guidance.trajectory.Trajectory` (None before the law ran)."""
+        from guidance.trajectory import FlightEvent, Trajectory
+
+        if not self._samples:
+            return None
+        t = np.array([s[0] for s in self._samples])
+        ids = self.scenario.ids
+        index = {a: k for k, a in enumerate(ids)}
+        events = tuple(
+            FlightEvent(e.t_s, index.get(e.aircraft or "", -1), e.kind.value, e.detail)
+            for e in self._events
+        )
+        return Trajectory(
+            ids=ids,
+            t=t,
+            q=np.stack([s[1] for s in self._samples]),
+            psi=np.stack([s[2] for s in self._samples]),
+            v=np.stack([s[3] for s in self._samples]),
+            heading_cmd=np.stack([s[4] for s in self._samples]),
+            speed_cmd=np.stack([s[5] for s in self._samples]),
+            gamma=np.stack([s[6] for s in self._samples]),
+            arrival_t=np.full(self.n, np.nan),
+            stalls=self._stalls.copy(),
+            escapes=self._escapes.copy(),
+            events=events,
+        )
+
+    # ---- operator commands --------------------------------------------------------------
+
+    def _drain_commands(self) -> None:
+        if self.commands is None:
+            return
+        while True:
+            try:
+                cmd = self.commands.get_nowait()
+            except asyncio.QueueEmpty:
+                return
+            try:
+                accepted, reason = self._apply(cmd)
+            except (ValueError, KeyError, TypeError, GuidanceError) as exc:
+                accepted, reason = False, f"{type(exc).__name__}: {exc}"
+            if accepted:
+                self._emit(EventKind.COMMAND, None, f"{cmd.kind} {cmd.command_id}")
+            for o in self.observers:
+                try:
+                    o.on_command_result(cmd, accepted, reason)
+                except Exception:
+                    log.exception("observer %r failed on_command_result", o)
+
+    def _spawn(self, coro: Any, name: str) -> None:
+        task = asyncio.create_task(coro, name=name)
+        task.add_done_callback(_log_task_error)
+
+    def _apply(self, cmd: OperatorCommand) -> tuple[bool, str]:
+        a = cmd.args
+        if cmd.kind == "pause":
+            if self._paused:
+                return False, "already paused"
+            self._paused = True
+            for s in self.slots:
+                if s.phase in (Phase.FORMATION, Phase.ENTERING):
+                    self._set_phase(s, Phase.PAUSED)
+                    self._spawn(self._safe(s.proxy.loiter()), f"pause-{s.cfg.id}")
+            return True, "all aircraft loitering"
+        if cmd.kind == "resume":
+            if not self._paused:
+                return False, "not paused"
+            self._paused = False
+            for s in self.slots:
+                if s.phase is Phase.PAUSED:
+                    self._set_phase(s, Phase.ENTERING)
+                    self._spawn(self._rejoin(s), f"resume-{s.cfg.id}")
+            return True, "resuming formation flight"
+        if cmd.kind == "abort":
+            self.request_stop("aborted")
+            return True, f"final action: {self.config.final_action}"
+        if cmd.kind == "set_target":
+            x, y = float(a["x_m"]), float(a["y_m"])  # type: ignore[arg-type]
+            if not (math.isfinite(x) and math.isfinite(y)):
+                raise ValueError("set_target: x_m and y_m must be finite")
+            f = self.formation
+            self._change_formation(Formation(f.adjacency, f.eps, f.leader, np.array([x, y])))
+            return True, f"target ({x:g}, {y:g})"
+        if cmd.kind == "set_formation":
+            offsets = a["offsets"]
+            if not isinstance(offsets, dict):
+                raise TypeError("set_formation: offsets must be a mapping id -> (x_m, y_m)")
+            eps = np.array(self.formation.eps, dtype=np.float64)
+            index = {s.cfg.id: s.index for s in self.slots}
+            for key, off in offsets.items():
+                if key not in index:
+                    raise KeyError(f"set_formation: unknown aircraft {key!r}")
+                eps[index[key]] = np.asarray(off, dtype=np.float64).reshape(2)
+            lead = self.formation.leader
+            eps = eps - eps[lead]
+            f = self.formation
+            self._change_formation(Formation(f.adjacency, eps, lead, f.target))
+            return True, "formation offsets updated"
+        if cmd.kind == "add_obstacle":
+            oid = str(a["id"])
+            x, y, r = float(a["x_m"]), float(a["y_m"]), float(a["radius_m"])  # type: ignore[arg-type]
+            if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(r) and r > 0):
+                raise ValueError("add_obstacle: x_m, y_m finite and radius_m > 0 expected")
+            replaced = oid in self.known_obstacles
+            self.known_obstacles[oid] = (x, y, r)
+            return True, ("replaced " if replaced else "added ") + oid
+        if cmd.kind == "remove_obstacle":
+            oid = str(a["id"])
+            if oid not in self.known_obstacles:
+                return False, f"no obstacle {oid!r}"
+            del self.known_obstacles[oid]
+            return True, f"removed {oid}"
+        return False, f"unknown command {cmd.kind!r}"
+
+    async def _safe(self, coro: Any) -> None:
+        try:
+            await coro
+        except LinkError as exc:
+            log.warning("command failed: %s", exc)
+
+    # ---- hand back ----------------------------------------------------------------------
+
+    async def _hand_back_all(self, shielded: bool) -> None:
+        """Every aircraft heard from: loiter or return (the mission's final action)."""
+        todo = [
+            s
+            for s in self.slots
+            if s.proxy.adapter is not None and s.phase is not Phase.HANDED_BACK
+        ]
+
+        async def one(s: Slot) -> None:
+            p = s.proxy
+            try:
+                if self.config.final_action == "return":
+                    await p.return_home()
+                else:
+                    await p.loiter()
+                self._set_phase(s, Phase.HANDED_BACK)
+            except (LinkError, GuidanceError) as exc:
+                log.error("%s: final action not confirmed: %s", s.cfg.id, exc)
+                if s.phase is not Phase.LOST:
+                    self._set_phase(s, Phase.LOST)
+
+        for s in self.slots:
+            if s.task is not None and not s.task.done():
+                s.task.cancel()
+        coro = asyncio.gather(*(one(s) for s in todo))
+        if shielded:
+            await asyncio.shield(coro)
+        else:
+            await coro
+
+    def _finish(self, reason: str) -> FlightResult:
+        self._emit(EventKind.MISSION_END, None, reason)
+        traj = self.trajectory()
+        if self._recorder is not None:
+            self._recorder.close()
+        result = FlightResult(
+            reason, self.t_s, {s.cfg.id: s.phase for s in self.slots}, self.stats, traj
+        )
+        return result
+
+
+def _log_task_error(task: asyncio.Task[Any]) -> None:
+    if not task.cancelled() and task.exception() is not None:
+        log.error("%s failed: %s", task.get_name(), task.exception())
+
+
+def fit_discs(
+    x0: float,
+    y0: float,
+    bearings: Sequence[float],
+    ranges: Sequence[float],
+    sector_rad: float = math.radians(5.0),
+) -> list[tuple[float, float, float]]:
+    """Discs (x, y, r) fitted to runs of adjacent finite range hits seen from (x0, y0).
+
+    A run spanning angular width w at nearest range d is a disc of radius
+    r = d sin(w/2) / (1 - sin(w/2)) whose centre lies at d + r along the nearest hit's bearing.
+    """
+    hits = [(b, r) for b, r in zip(bearings, ranges, strict=True) if math.isfinite(r)]
+    if not hits:
+        return []
+    runs: list[list[tuple[float, float]]] = [[hits[0]]]
+    for b, r in hits[1:]:
+        pb = runs[-1][-1][0]
+        if abs(math.remainder(b - pb, 2 * math.pi)) <= 1.5 * sector_rad:
+            runs[-1].append((b, r))
+        else:
+            runs.append([(b, r)])
+    out = []
+    for run in runs:
+        width = abs(math.remainder(run[-1][0] - run[0][0], 2 * math.pi)) + sector_rad
+        half = min(width / 2.0, math.radians(80.0))
+        b, d = min(run, key=lambda h: h[1])
+        s = math.sin(half)
+        r = max(0.05, d * s / (1.0 - s))
+        out.append((x0 + (d + r) * math.cos(b), y0 + (d + r) * math.sin(b), r))
+    return out
+
+
+class _StreamingCsv:
+    """trajectories.csv written row by row (flushed), so a killed run keeps what it flew."""
+
+    def __init__(self, path: Path, ids: Sequence[str]) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self._f: Any = open(path, "w", encoding="utf-8", newline="")  # noqa: SIM115
+        cols = ["t_s"]
+        for a in ids:
+            cols += [
+                f"{a}_x_m",
+                f"{a}_y_m",
+                f"{a}_psi_rad",
+                f"{a}_v_m_s",
+                f"{a}_heading_cmd_rad",
+                f"{a}_speed_cmd_m_s",
+            ]
+        cols += ["gamma_x_m", "gamma_y_m"]
+        self._f.write(",".join(cols) + "\n")
+        self._f.flush()
+
+    def row(
+        self,
+        t: float,
+        q: FloatArray,
+        psi: FloatArray,
+        v: FloatArray,
+        heading: FloatArray,
+        speed: FloatArray,
+        gamma: FloatArray,
+    ) -> None:
+        if self._f is None:
+            return
+        vals = [f"{t:.4f}"]
+        for i in range(q.shape[0]):
+            vals += [
+                f"{q[i, 0]:.4f}",
+                f"{q[i, 1]:.4f}",
+                f"{psi[i]:.5f}",
+                f"{v[i]:.4f}",
+                "" if not math.isfinite(heading[i]) else f"{heading[i]:.5f}",
+                "" if not math.isfinite(speed[i]) else f"{speed[i]:.4f}",
+            ]
+        vals += ["" if not math.isfinite(g) else f"{g:.4f}" for g in gamma]
+        self._f.write(",".join(vals) + "\n")
+        self._f.flush()
+
+    def close(self) -> None:
+        if self._f is not None:
+            self._f.close()
+            self._f = None
