@@ -245,6 +245,11 @@ class MavTransport:
 class _DatagramProtocol(asyncio.DatagramProtocol):
     def __init__(self, owner: DatagramTransport) -> None:
         self.owner = owner
+        self.lost: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        if not self.lost.done():
+            self.lost.set_result(None)
 
     def datagram_received(self, data: bytes, addr: tuple[str | Any, int]) -> None:
         self.owner._receive(data, (addr[0], addr[1]))
@@ -263,6 +268,7 @@ class DatagramTransport(MavTransport):
     def __init__(self, url: ConnectionUrl, codec: Codec, sink: MessageSink) -> None:
         super().__init__(url, codec, sink)
         self._transport: asyncio.DatagramTransport | None = None
+        self._protocol: _DatagramProtocol | None = None
         self._remote: tuple[str, int] | None = None
         self._heard: dict[Peer, None] = {}  # insertion-ordered set of addresses heard
 
@@ -272,7 +278,7 @@ class DatagramTransport(MavTransport):
         try:
             if self.url.scheme == "udpin":
                 family = socket.AF_INET6 if ":" in host else socket.AF_INET
-                transport, _ = await loop.create_datagram_endpoint(
+                transport, proto = await loop.create_datagram_endpoint(
                     lambda: _DatagramProtocol(self), local_addr=(host, port), family=family
                 )
             else:
@@ -280,12 +286,13 @@ class DatagramTransport(MavTransport):
                 family, _, _, _, sockaddr = infos[0]
                 self._remote = (str(sockaddr[0]), int(sockaddr[1]))
                 any_host = "::" if family == socket.AF_INET6 else "0.0.0.0"
-                transport, _ = await loop.create_datagram_endpoint(
+                transport, proto = await loop.create_datagram_endpoint(
                     lambda: _DatagramProtocol(self), local_addr=(any_host, 0), family=family
                 )
         except OSError as e:
             raise LinkError(f"{self.url}: cannot open: {e}") from None
         self._transport = transport
+        self._protocol = proto
 
     def _receive(self, data: bytes, peer: Peer) -> None:
         if peer not in self._heard:
@@ -308,6 +315,11 @@ class DatagramTransport(MavTransport):
         await super().close()
         if self._transport is not None:
             self._transport.close()
+            if self._protocol is not None:
+                # the socket is released when the loop runs connection_lost; wait for it
+                # so that the port can be bound again right away
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(asyncio.shield(self._protocol.lost), 1.0)
 
     @property
     def local_address(self) -> tuple[str, int] | None:
