@@ -226,7 +226,7 @@ class MqttBridge:
 
     def _client(self) -> aiomqtt.Client:
         offline = schema.encode_status("offline", self._client_id, self.config.mission_name)
-        return aiomqtt.Client(
+        client = aiomqtt.Client(
             self.config.url.host,
             self.config.url.port,
             username=self.config.username,
@@ -239,6 +239,8 @@ class MqttBridge:
             tls_context=self._ssl,
             logger=log,
         )
+        client.pending_calls_threshold = _PUBLISH_WINDOW + 8  # our window is by design
+        return client
 
     async def _run(self, first: asyncio.Future[None]) -> None:
         """Connect, serve, and reconnect with back-off until stopped."""
@@ -390,11 +392,15 @@ class MqttBridge:
 
     async def _read_commands(self, client: aiomqtt.Client) -> None:
         async for message in client.messages:
+            if message.topic.value != self.topics.cmd:
+                continue  # a broker may hand us more than we asked for (seen with amqtt)
             payload = message.payload
             raw = payload if isinstance(payload, bytes | bytearray) else str(payload).encode()
             self._handle_command(bytes(raw), retained=message.retain)
 
     def _handle_command(self, payload: bytes, *, retained: bool) -> None:
+        if not payload:
+            return  # an empty payload is how MQTT clears a retained message: not a command
         self._stats.commands_received += 1
         try:
             if retained:
