@@ -84,8 +84,21 @@ class LocalFrame:
     lat_deg: float
     lon_deg: float
     alt_m: float = 0.0
+    # None: WGS84 radii at the origin (the default, with the bound above). A number: a sphere
+    # of that radius and no altitude term, e.g. 6371000.0 = PX4's R_earth, the map that
+    # vehicle_sim uses; its scale then differs from WGS84's by up to ~0.3 % (east, mid
+    # latitudes), on top of the bound above.
+    radius_m: float | None = None
 
     def __post_init__(self) -> None:
+        if self.radius_m is not None and not (
+            isinstance(self.radius_m, int | float)
+            and math.isfinite(self.radius_m)
+            and self.radius_m > 0
+        ):
+            raise ValueError(
+                f"LocalFrame radius_m must be a positive number, got {self.radius_m!r}"
+            )
         for name in ("lat_deg", "lon_deg", "alt_m"):
             v = getattr(self, name)
             if not isinstance(v, int | float) or not math.isfinite(v):
@@ -101,6 +114,8 @@ class LocalFrame:
     @property
     def _radii_m(self) -> tuple[float, float]:
         """(metres per radian of latitude, metres per radian of longitude) at the origin."""
+        if self.radius_m is not None:
+            return self.radius_m, self.radius_m * math.cos(math.radians(self.lat_deg))
         s = math.sin(math.radians(self.lat_deg))
         w = math.sqrt(1.0 - WGS84_E2 * s * s)
         n = WGS84_A_M / w
