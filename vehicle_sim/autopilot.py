@@ -778,6 +778,9 @@ class ArduPlaneAutopilot(Autopilot):
             base |= MAV_MODE_FLAG_SAFETY_ARMED
         return base, PLANE_MODE_NUMBERS[self.mode]
 
+    def refused_disarm(self) -> int:
+        return MAV_RESULT_FAILED  # GCS_MAVLINK::handle_command_component_arm_disarm
+
     def change_mode(self, number: int, reason: str = "command") -> int:
         name = PLANE_MODES.get(number)
         if name is None or name == "INITIALISING":

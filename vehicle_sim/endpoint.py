@@ -149,6 +149,8 @@ class AircraftLink(asyncio.DatagramProtocol):
             st.bad_data += 1
         if self.mav.buf_index < len(self.mav.buf):
             st.bad_data += 1  # a truncated frame left in the buffer
+        elif not msgs:
+            st.bad_data += 1  # nothing but garbage: no frame start at all
         self._reset_parser()
         now = self.server.sim_time()
         for m in msgs:
@@ -158,6 +160,9 @@ class AircraftLink(asyncio.DatagramProtocol):
                     st.bad_signature += 1
                 else:
                     st.bad_data += 1
+                continue
+            if m.get_type().startswith("UNKNOWN_"):
+                st.bad_data += 1  # a message id this dialect does not know
                 continue
             st.rx_messages += 1
             try:

@@ -428,7 +428,7 @@ class SimServer:
             return
         per = self.period[due_rows, due_cols]
         nxt = self.next_due[due_rows, due_cols] + per
-        behind = nxt < t
+        behind = nxt < t - 1.0  # keep the phase (catch up over the next ticks) unless far behind
         nxt[behind] = t + per[behind]
         self.next_due[due_rows, due_cols] = nxt
         for k, i in zip(due_rows.tolist(), due_cols.tolist(), strict=True):

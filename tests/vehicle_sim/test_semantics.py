@@ -1,0 +1,254 @@
+"""Each flavour's command semantics over real UDP with a real pymavlink codec."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+from pymavlink.dialects.v20 import common as c
+
+from tests.vehicle_sim.conftest import sim_and_gcs
+from vehicle_sim.autopilot import (
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_FAILED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    MAV_RESULT_UNSUPPORTED,
+)
+
+POS_ONLY = 0b110111111000  # x, y, z used; velocity, acceleration, yaw ignored
+
+
+async def stream_setpoints(
+    gcs, seconds_sim: float, speed: float, x: float, y: float, hz: float = 20.0
+):
+    n = int(seconds_sim * hz)
+    for _ in range(n):
+        gcs.send(
+            c.MAVLink_set_position_target_local_ned_message(
+                0, 1, 1, c.MAV_FRAME_LOCAL_NED, POS_ONLY, x, y, -50.0, 0, 0, 0, 0, 0, 0, 0, 0
+            )
+        )
+        await asyncio.sleep(1.0 / hz / speed)
+
+
+async def test_px4_offboard_needs_a_setpoint_stream_then_turns_toward_the_point() -> None:
+    async with sim_and_gcs("px4", speed=10.0) as (sim, gcs):
+        assert (
+            await gcs.command_long(c.MAV_CMD_DO_SET_MODE, 1, 6, 0)
+            == MAV_RESULT_TEMPORARILY_REJECTED
+        )
+        # a stream shorter than PX4's 1 s is not yet a valid offboard signal
+        await stream_setpoints(gcs, 0.5, 10.0, 0.0, 0.0)
+        assert (
+            await gcs.command_long(c.MAV_CMD_DO_SET_MODE, 1, 6, 0)
+            == MAV_RESULT_TEMPORARILY_REJECTED
+        )
+        # the aircraft starts at (0, 0) heading north; the setpoint is due east (north=0, east=30)
+        await stream_setpoints(gcs, 1.0, 10.0, 0.0, 30.0)
+        assert await gcs.command_long(c.MAV_CMD_DO_SET_MODE, 1, 6, 0) == MAV_RESULT_ACCEPTED
+        hb = await gcs.wait("HEARTBEAT", pred=lambda m: (m.custom_mode >> 16) & 0xFF == 6)
+        assert hb.custom_mode == 6 << 16
+        await stream_setpoints(gcs, 2.0, 10.0, 0.0, 30.0)
+        tr = sim.truth()
+        assert abs(tr.heading_deg[0] - 90.0) < 10.0  # now flying east, toward the point
+        assert tr.modes[0] == "OFFBOARD"
+
+
+async def test_px4_offboard_loss_failsafe_fires_at_com_of_loss_t_not_before() -> None:
+    async with sim_and_gcs("px4", speed=10.0) as (sim, gcs):
+        gcs.send(c.MAVLink_param_set_message(1, 1, b"COM_OBL_RC_ACT", 3.0, c.MAV_PARAM_TYPE_REAL32))
+        pv = await gcs.wait("PARAM_VALUE", pred=lambda m: m.param_id == "COM_OBL_RC_ACT")
+        assert pv.param_value == 3.0
+        await stream_setpoints(gcs, 1.5, 10.0, 50.0, 0.0)
+        assert await gcs.command_long(c.MAV_CMD_DO_SET_MODE, 1, 6, 0) == MAV_RESULT_ACCEPTED
+        await stream_setpoints(gcs, 0.5, 10.0, 50.0, 0.0)
+        gcs.send(
+            c.MAVLink_set_position_target_local_ned_message(
+                0, 1, 1, 1, POS_ONLY, 50.0, 0.0, -50.0, 0, 0, 0, 0, 0, 0, 0, 0
+            )
+        )
+        await asyncio.sleep(0.002)
+        t_last = sim.sim_time()
+        await asyncio.sleep(0.07)  # 0.7 s simulated < COM_OF_LOSS_T = 1.0 s
+        assert sim.truth().modes[0] == "OFFBOARD"
+        await asyncio.sleep(0.08)
+        assert sim.truth().modes[0] == "RTL"
+        fs = [e for e in sim.events if e.kind == "failsafe"]
+        assert len(fs) == 1
+        assert 1.0 <= fs[0].t - sim.autopilot("uav1").last_sp <= 1.0 + 0.1  # type: ignore[attr-defined]
+        txt = await gcs.wait("STATUSTEXT", pred=lambda m: "offboard lost" in m.text)
+        assert txt.severity == 2
+
+
+async def test_px4_answers_guided_change_heading_unsupported_and_speed_via_trim_param() -> None:
+    async with sim_and_gcs("px4", speed=10.0) as (sim, gcs):
+        assert await gcs.command_int(43002, 0, 90.0) == MAV_RESULT_UNSUPPORTED
+        await stream_setpoints(gcs, 1.5, 10.0, 100.0, 0.0)
+        assert await gcs.command_long(c.MAV_CMD_DO_SET_MODE, 1, 6, 0) == MAV_RESULT_ACCEPTED
+        gcs.send(c.MAVLink_param_set_message(1, 1, b"FW_AIRSPD_TRIM", 5.0, c.MAV_PARAM_TYPE_REAL32))
+        await gcs.wait("PARAM_VALUE", pred=lambda m: m.param_id == "FW_AIRSPD_TRIM")
+        await stream_setpoints(gcs, 2.0, 10.0, 100.0, 0.0)
+        assert abs(sim.truth().v[0] - 5.0) < 0.05
+
+
+async def test_ardupilot_guided_slew_commands_failed_denied_accepted() -> None:
+    async with sim_and_gcs("ardupilot", speed=10.0) as (sim, gcs):
+        assert await gcs.command_int(43002, 0, 90.0) == MAV_RESULT_FAILED  # not in GUIDED
+        assert await gcs.command_long(c.MAV_CMD_DO_SET_MODE, 1, 15) == MAV_RESULT_ACCEPTED
+        hb = await gcs.wait("HEARTBEAT", pred=lambda m: m.custom_mode == 15)
+        assert hb.autopilot == c.MAV_AUTOPILOT_ARDUPILOTMEGA
+        assert await gcs.command_long(43002, 0, 90.0) == MAV_RESULT_UNSUPPORTED  # COMMAND_LONG
+        assert await gcs.command_int(43002, 0, 400.0) == MAV_RESULT_DENIED
+        assert await gcs.command_int(43002, 5, 90.0) == MAV_RESULT_DENIED
+        assert await gcs.command_int(43000, 0, 50.0) == MAV_RESULT_DENIED  # above AIRSPEED_MAX
+        assert await gcs.command_int(43000, 0, 0.5) == MAV_RESULT_DENIED  # below AIRSPEED_MIN
+        assert await gcs.command_int(43000, 1, 3.0) == MAV_RESULT_DENIED  # groundspeed type
+        assert await gcs.command_int(43001, frame=3, z=0.0) == MAV_RESULT_DENIED
+        assert await gcs.command_int(43001, frame=3, z=60.0) == MAV_RESULT_ACCEPTED
+        assert await gcs.command_int(43000, 0, 4.0) == MAV_RESULT_ACCEPTED
+        assert await gcs.command_int(43002, 0, 90.0) == MAV_RESULT_ACCEPTED
+        assert await gcs.command_long(c.MAV_CMD_DO_SET_MODE, 1, 9) == MAV_RESULT_FAILED
+        await asyncio.sleep(0.3)
+        tr = sim.truth()
+        assert abs(tr.heading_deg[0] - 90.0) < 2.0
+        assert abs(tr.v[0] - 4.0) < 0.05
+        assert tr.alt[0] > 50.5
+        assert tr.modes[0] == "GUIDED"
+
+
+async def test_ardupilot_set_mode_message_and_disarm_in_flight_refused() -> None:
+    async with sim_and_gcs("ardupilot", speed=10.0) as (sim, gcs):
+        gcs.send(c.MAVLink_set_mode_message(1, 1, 11))
+        await gcs.wait("HEARTBEAT", pred=lambda m: m.custom_mode == 11)
+        assert await gcs.command_long(c.MAV_CMD_COMPONENT_ARM_DISARM, 0) == MAV_RESULT_FAILED
+        assert (
+            await gcs.command_long(c.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196) == MAV_RESULT_ACCEPTED
+        )
+        hb = await gcs.wait("HEARTBEAT")
+        assert not hb.base_mode & c.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+async def test_ardupilot_gcs_failsafe_at_fs_long_timeout_not_before() -> None:
+    async with sim_and_gcs("ardupilot", speed=10.0) as (sim, gcs):
+        for name, val in ((b"FS_LONG_TIMEOUT", 2.0), (b"FS_LONG_ACTN", 1.0)):
+            gcs.send(c.MAVLink_param_set_message(1, 1, name, val, c.MAV_PARAM_TYPE_REAL32))
+            await gcs.wait("PARAM_VALUE", pred=lambda m, n=name: m.param_id == n.decode())
+        assert await gcs.command_long(c.MAV_CMD_DO_SET_MODE, 1, 15) == MAV_RESULT_ACCEPTED
+        for _ in range(5):
+            await asyncio.sleep(0.05)
+            gcs.send(c.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+        await asyncio.sleep(0.002)
+        t_last = sim.sim_time()
+        await asyncio.sleep(0.15)  # 1.5 s simulated
+        assert sim.truth().modes[0] == "GUIDED"
+        await asyncio.sleep(0.1)
+        assert sim.truth().modes[0] == "RTL"
+        fs = [e for e in sim.events if e.kind == "failsafe"]
+        assert 2.0 <= fs[0].t - sim.autopilot("uav1").last_gcs_hb <= 2.1  # type: ignore[attr-defined]
+
+
+async def test_signing_rejects_unsigned_and_wrongly_signed_commands() -> None:
+    key = bytes(range(32))
+    async with sim_and_gcs("px4", speed=10.0, key=key, gcs_key=key) as (sim, gcs):
+        hb = await gcs.wait("HEARTBEAT")
+        assert hb.get_signed()  # telemetry is signed
+        assert await gcs.command_long(c.MAV_CMD_COMPONENT_ARM_DISARM, 1) == MAV_RESULT_ACCEPTED
+        gcs.mav.signing.secret_key = None
+        gcs.mav.signing.sign_outgoing = False
+        gcs.send(
+            c.MAVLink_command_long_message(
+                1, 1, c.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0, 0, 0, 0
+            )
+        )
+        gcs.mav.signing.secret_key = bytes(32)  # a wrong key
+        gcs.mav.signing.sign_outgoing = True
+        gcs.send(
+            c.MAVLink_command_long_message(
+                1, 1, c.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0, 0, 0, 0
+            )
+        )
+        await asyncio.sleep(0.2)
+        st = sim.stats("uav1")
+        assert st["bad_signature"] == 2
+        assert sim.truth().modes[0] != "RTL"
+
+
+async def test_bad_bytes_are_dropped_and_counted() -> None:
+    async with sim_and_gcs("px4", speed=10.0) as (sim, gcs):
+        good = c.MAVLink_command_long_message(
+            1, 1, c.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+        ).pack(gcs.mav)
+        gcs.send_raw(b"\x00\x01garbage\xff" * 5)
+        gcs.send_raw(good[:-5])  # truncated
+        bad_crc = bytearray(good)
+        bad_crc[-1] ^= 0xFF
+        gcs.send_raw(bytes(bad_crc))
+        unknown = bytearray(good)  # an unknown message id (with a matching-length payload)
+        unknown[7:10] = (60000).to_bytes(3, "little")
+        gcs.send_raw(bytes(unknown))
+        gcs.send(
+            c.MAVLink_command_long_message(
+                42, 1, c.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0, 0, 0, 0
+            )
+        )
+        await asyncio.sleep(0.1)
+        st = sim.stats("uav1")
+        assert st["bad_data"] >= 4
+        assert st["wrong_target"] == 1
+        assert sim.truth().modes[0] != "RTL"
+        assert await gcs.command_long(c.MAV_CMD_COMPONENT_ARM_DISARM, 1) == MAV_RESULT_ACCEPTED
+
+
+async def test_accelerated_rates_scale_with_speed() -> None:
+    async with sim_and_gcs("px4", speed=10.0) as (sim, gcs):
+        gcs.counts.clear()
+        t0 = sim.sim_time()
+        await asyncio.sleep(1.0)
+        t1 = sim.sim_time()
+        n = gcs.counts.get("GLOBAL_POSITION_INT", 0)
+        expected = 50.0 * (t1 - t0)  # 50 Hz simulated
+        assert t1 - t0 > 8.5  # about 10 simulated seconds per wall second
+        assert abs(n - expected) < 0.1 * expected
+        assert abs(n - 500) < 75
+        hb = gcs.counts.get("HEARTBEAT", 0)
+        assert abs(hb - (t1 - t0)) <= 2
+
+
+async def test_loss_fault_matches_the_configured_rate() -> None:
+    async with sim_and_gcs("px4", speed=10.0) as (sim, gcs):
+        sim.inject_fault("uav1", loss=0.3, direction="out")
+        gcs.counts.clear()
+        before = sim.stats("uav1")["tx_messages"]
+        await asyncio.sleep(1.0)
+        after = sim.stats("uav1")["tx_messages"]
+        offered = after - before
+        received = sum(gcs.counts.values())
+        p = 1.0 - received / offered
+        sigma = math.sqrt(0.3 * 0.7 / offered)
+        assert abs(p - 0.3) < 4 * sigma + 0.01
+        sim.cut_link("uav1")
+        await asyncio.sleep(0.05)
+        gcs.counts.clear()
+        await asyncio.sleep(0.2)
+        assert sum(gcs.counts.values()) == 0
+        sim.restore_link("uav1")
+        await gcs.wait("GLOBAL_POSITION_INT", timeout=1.0)
+
+
+async def test_latency_and_duplication_faults() -> None:
+    async with sim_and_gcs("px4", speed=10.0) as (sim, gcs):
+        sim.inject_fault("uav1", duplicate=1.0, direction="out")
+        gcs.counts.clear()
+        gcs.drain()
+        await asyncio.sleep(0.3)
+        seqs = []
+        while not gcs.queue.empty():
+            m = gcs.queue.get_nowait()
+            if m.get_type() == "GLOBAL_POSITION_INT":
+                seqs.append(m.time_boot_ms)
+        assert len(seqs) > 20 and len(seqs) == 2 * len(set(seqs))
+        sim.inject_fault("uav1", latency_s=1.0, direction="out")  # 1 s simulated = 0.1 s wall
+        gcs.drain()
+        m = await gcs.wait("GLOBAL_POSITION_INT")
+        assert sim.sim_time() - m.time_boot_ms / 1000.0 >= 0.95
