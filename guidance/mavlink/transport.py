@@ -87,6 +87,9 @@ class Codec:
         self._encoder = mavlink2.MAVLink(None, source_system, source_component)
         if signing is not None:
             signing.apply(self._encoder, outgoing=True)
+        # (link id, system, component) -> last accepted signing timestamp, shared by every
+        # peer's decoder: a signed frame replayed from another address is still "old".
+        self.stream_timestamps: dict[tuple[int, int, int], int] = {}
 
     def encode(self, msg: Any) -> bytes:
         """Pack one message as a MAVLink 2 frame (signed if configured); advances the sequence."""
@@ -111,6 +114,7 @@ class Decoder:
         self._signing = codec.signing
         if codec.signing is not None:
             codec.signing.apply(self._mav, outgoing=False)
+            self._mav.signing.stream_timestamps = codec.stream_timestamps
         self._counters = counters
 
     def feed(self, data: bytes, *, datagram: bool) -> list[Any]:

@@ -109,6 +109,24 @@ async def test_signed_link_talks_to_signed_peer_and_rejects_others(make_peer: An
         assert 66 not in link.systems()
 
 
+async def test_a_replayed_signed_frame_is_rejected_from_any_address(make_peer: Any) -> None:
+    cfg = SigningConfig(KEY)
+    async with MavlinkLink.open("udpin://127.0.0.1:0", signing=cfg, heartbeat_hz=0) as link:
+        got: list[Any] = []
+        link.add_handler(1, got.append)
+        good = make_peer(1, key=KEY)
+        await good.udp_to(link.local_address[1])
+        captured = good.frame(mav2.MAVLink_system_time_message(1, 2))
+        good.send_raw(captured)
+        await settle(lambda: len(got) == 1)
+        good.send_raw(captured)  # the same frame again, same address
+        replayer = make_peer(99)
+        await replayer.udp_to(link.local_address[1])
+        replayer.send_raw(captured)  # and from another address
+        await settle(lambda: link.stats.signature_failures == 2)
+        assert len(got) == 1
+
+
 async def test_unsigned_link_ignores_nothing_and_signs_nothing(make_peer: Any) -> None:
     async with MavlinkLink.open("udpin://127.0.0.1:0", heartbeat_hz=50) as link:
         # the peer signs and accepts unsigned; the link has no key and accepts signed frames
