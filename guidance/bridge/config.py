@@ -194,10 +194,16 @@ class MqttConfig:
         url_override: str | None = None,
         mission_name: str | None = None,
         environ: Mapping[str, str] | None = None,
+        base_dir: str | Path | None = None,
     ) -> MqttConfig:
-        """From the mission's typed `bridge.mqtt` section (attribute access); `--mqtt` wins."""
+        """From the mission's typed `bridge.mqtt` section (attribute access); `--mqtt` wins.
+
+        A relative `tls.ca_file` is taken relative to `base_dir` (the mission file's folder).
+        """
         tls = getattr(section, "tls", None)
         ca = getattr(tls, "ca_file", None) if tls is not None else None
+        if ca is not None and base_dir is not None and not Path(ca).is_absolute():
+            ca = Path(base_dir) / ca
         url = url_override or section.url
         return cls.from_fields(
             url,
