@@ -126,6 +126,34 @@ def promote_leader(
     return Formation(adj, formation.eps - shift, new_leader, formation.target + shift)
 
 
+def consensus_term(
+    q: FloatArray,
+    p: FloatArray,
+    eps: FloatArray,
+    adjacency: FloatArray,
+    w1: FloatArray,
+    f_dis: FloatArray,
+    prm: LawParams,
+) -> FloatArray:
+    """Eq 20 u_alpha = f_dis sum_j a_ij [-c1a k_a w1 e_ij + c2a (p_j - p_i)] (D3, D4, D19)."""
+    r = q - eps
+    deg = adjacency.sum(axis=1)
+    e_sum = deg[:, None] * r - adjacency @ r
+    p_sum = adjacency @ p - deg[:, None] * p
+    out: FloatArray = f_dis[:, None] * (
+        -prm.c1_alpha * prm.k_a * w1[:, None] * e_sum + prm.c2_alpha * p_sum
+    )
+    return out
+
+
+def navigation_term(
+    q: FloatArray, p: FloatArray, q_nav: FloatArray, p_nav: FloatArray, prm: LawParams
+) -> FloatArray:
+    """Eq 20 u_gamma = -c1g (q_i - q_nav,i) - c2g (p_i - p_nav,i) (D5)."""
+    out: FloatArray = -prm.c1_gamma * (q - q_nav) - prm.c2_gamma * (p - p_nav)
+    return out
+
+
 @dataclass(frozen=True)
 class CoreEvent:
     """Something the law noticed at this tick (the runner adds the time)."""
@@ -307,7 +335,7 @@ class GuidanceLaw:
 
     def gamma(self, state: LawState, t: float) -> tuple[FloatArray, FloatArray, bool]:
         """D5: the navigation point q_gamma(t), its velocity p_gamma and whether it has stopped."""
-        target = self.formation.target
+        target = state.gamma_target
         anchor = state.gamma_anchor
         to_t = target - anchor
         dist = math.hypot(float(to_t[0]), float(to_t[1]))
@@ -371,7 +399,12 @@ class GuidanceLaw:
         if not np.array_equal(state.gamma_target, f.target):
             qg_now, _, _ = self.gamma(state, state.t if not first else t)
             gamma_anchor, gamma_anchor_t = qg_now, (state.t if not first else t)
-            state = replace(state, gamma_anchor=gamma_anchor, gamma_anchor_t=gamma_anchor_t)
+            state = replace(
+                state,
+                gamma_anchor=gamma_anchor,
+                gamma_anchor_t=gamma_anchor_t,
+                gamma_target=np.array(f.target, dtype=np.float64),
+            )
         q_gamma, p_gamma, gamma_stopped = self.gamma(state, t)
 
         # arrival (D22): first entry into |q_i - g_i| <= r_goal
@@ -495,13 +528,7 @@ class GuidanceLaw:
             f_dis = np.where(episode | (mode == esc.MODE_LM), prm.f_dis, 1.0)
 
         # u_alpha: consensus with the graph (eq 20, D2-D4, D19)
-        r = q - f.eps
-        deg = adjacency.sum(axis=1)
-        e_sum = deg[:, None] * r - adjacency @ r
-        p_sum = adjacency @ p - deg[:, None] * p
-        u_alpha = f_dis[:, None] * (
-            -prm.c1_alpha * prm.k_a * w1[:, None] * e_sum + prm.c2_alpha * p_sum
-        )
+        u_alpha = consensus_term(q, p, f.eps, adjacency, w1, f_dis, prm)
 
         # u_beta: obstacles (eq 9, D12, D20) and neighbours (eq 10, D13)
         u_beta = np.zeros((n, 2))
@@ -548,7 +575,7 @@ class GuidanceLaw:
             u_beta[:, 1] += np.bincount(ii, weights=force[:, 1], minlength=n)
 
         # u_gamma: navigation (eq 20)
-        u_gamma = -prm.c1_gamma * (q - q_nav) - prm.c2_gamma * (p - p_nav)
+        u_gamma = navigation_term(q, p, q_nav, p_nav, prm)
 
         u = u_alpha + u_beta + u_gamma
         u = np.where(ctrl[:, None], u, 0.0)

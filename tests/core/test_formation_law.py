@@ -1,0 +1,257 @@
+"""Eq 20 and the GuidanceLaw: zero at the slots, reference u, robustness, graph re-forming."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from core_reference import attraction_gradient_ref, bump_ref, phi_ref
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from guidance.core.formation_law import (
+    GuidanceLaw,
+    consensus_term,
+    navigation_term,
+    promote_leader,
+    reform_adjacency,
+)
+from guidance.core.params import LawParams, Limits, Method, NavMode, Plant
+from guidance.core.scenario import Formation, Obstacles
+
+A_PAPER = np.array(
+    [[0, 1, 1, 1, 1], [0, 0, 0, 0, 1], [0, 1, 0, 0, 1], [0, 0, 0, 0, 1], [0, 0, 0, 0, 0]], float
+)
+EPS = np.array([[-1.5, 1.5], [-1.5, -1.5], [-3, 1.5], [-3, -1.5], [0, 0]])
+TARGET = np.array([15.0, 15.0])
+FORMATION = Formation(A_PAPER, EPS, 4, TARGET)
+
+
+def make_law(method: Method = Method.LTM_APF, plant: Plant = Plant.FW, **kw) -> GuidanceLaw:
+    return GuidanceLaw(FORMATION, replace(LawParams(), **kw), Limits(), method, plant, 0.05)
+
+
+def reaches_leader(adj: np.ndarray, active: np.ndarray, leader: int) -> bool:
+    n = adj.shape[0]
+    ok = {leader}
+    for _ in range(n):
+        for i in range(n):
+            if active[i] and any(adj[i, j] and j in ok for j in range(n)):
+                ok.add(i)
+    return all(i in ok for i in range(n) if active[i])
+
+
+def test_at_the_slots_with_the_leader_at_the_target_u_alpha_and_u_gamma_vanish() -> None:
+    prm = LawParams()
+    q = TARGET[None, :] + EPS
+    p = np.zeros((5, 2))
+    w1 = np.full(5, 1.3)
+    assert np.allclose(consensus_term(q, p, EPS, A_PAPER, w1, np.ones(5), prm), 0.0)
+    assert np.allclose(navigation_term(q, p, TARGET[None, :] + EPS, p, prm), 0.0)
+    # and not elsewhere
+    assert (
+        np.max(np.abs(consensus_term(q + 0.1 * np.eye(5, 2), p, EPS, A_PAPER, w1, np.ones(5), prm)))
+        > 0.0
+    )
+
+
+def _reference_u_apf_di(
+    q: np.ndarray, p: np.ndarray, centre: np.ndarray, radius: np.ndarray, prm: LawParams
+) -> np.ndarray:
+    """Eq 20 for `apf` (w = 1) with a static target, DI plant, written per pair."""
+    n = q.shape[0]
+    u = np.zeros((n, 2))
+    grad = attraction_gradient_ref(q, EPS, A_PAPER, np.ones(n), prm.k_a)
+    for i in range(n):
+        ua = -prm.c1_alpha * grad[i]
+        for j in range(n):
+            if A_PAPER[i, j]:
+                ua = ua + prm.c2_alpha * (p[j] - p[i])
+        ub = np.zeros(2)
+        for o in range(centre.shape[0]):
+            d = q[i] - centre[o]
+            z = math.hypot(*d)
+            if z > prm.dr_max_m or z == 0:
+                continue
+            dl = radius[o] + prm.m_s_m
+            s = z - dl
+            nh = d / z
+            if s <= prm.rho0_m:
+                ub += (
+                    prm.c1_beta
+                    * (phi_ref(s, prm.b0_bar, prm.c0_m) - phi_ref(prm.rho0_m, prm.b0_bar, prm.c0_m))
+                    * nh
+                )
+            ub -= prm.c2_beta * bump_ref(z, dl, prm.rho0_m) * nh * float(nh @ p[i])
+        for j in range(n):
+            if j == i:
+                continue
+            d = q[i] - q[j]
+            z = math.hypot(*d)
+            if z > prm.d_lim_u_m + prm.rho1_m:
+                continue
+            nh = d / z
+            s = z - prm.d_lim_u_m
+            ub += (
+                prm.c1_beta
+                * (phi_ref(s, prm.b1_bar, prm.c1_m) - phi_ref(prm.rho1_m, prm.b1_bar, prm.c1_m))
+                * nh
+            )
+            ub -= (
+                prm.c2_beta
+                * bump_ref(z, prm.d_lim_u_m, prm.rho1_m)
+                * nh
+                * float(nh @ (p[i] - p[j]))
+            )
+        ug = -prm.c1_gamma * (q[i] - (TARGET + EPS[i])) - prm.c2_gamma * p[i]
+        u[i] = ua + ub + ug
+    return u
+
+
+def test_tick_equals_the_per_pair_reference_for_apf() -> None:
+    rng = np.random.default_rng(11)
+    law = make_law(Method.APF, Plant.DI, nav_mode=NavMode.STATIC)
+    prm = law.params
+    for _ in range(15):
+        q = rng.uniform(0, 8, size=(5, 2))
+        psi = rng.uniform(-math.pi, math.pi, size=5)
+        v = rng.uniform(0.1, 3.0, size=5)
+        centre = rng.uniform(0, 8, size=(4, 2))
+        radius = rng.uniform(0.3, 1.0, size=4)
+        # keep them outside the limit circles and away from their slots
+        zc = np.sqrt(((q[:, None] - centre[None]) ** 2).sum(-1)) - radius[None]
+        if np.any(zc < prm.m_s_m + 0.05):
+            continue
+        state = law.initial_state(q, 0.0)
+        _, out = law.tick(state, q, psi, v, Obstacles(centre, radius), 0.0)
+        p = np.stack((v * np.cos(psi), v * np.sin(psi)), axis=1)
+        ref = _reference_u_apf_di(q, p, centre, radius, prm)
+        norm = np.sqrt((ref**2).sum(1))
+        ref = ref * np.minimum(1.0, Limits().a_di_m_s2 / norm)[:, None]
+        assert np.allclose(out.u, ref, rtol=1e-9, atol=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(0, 2**32 - 1),
+    st.sampled_from(list(Method)),
+    st.sampled_from(list(Plant)),
+)
+def test_never_nan_or_inf(seed, method, plant) -> None:
+    rng = np.random.default_rng(seed)
+    law = make_law(method, plant)
+    centre = rng.uniform(0, 10, size=(6, 2))
+    radius = rng.uniform(0.2, 2.0, size=6)
+    q = rng.uniform(0, 10, size=(5, 2))
+    q[0] = centre[0]  # exactly on an obstacle centre
+    q[2] = q[1]  # two aircraft in the same place
+    state = law.initial_state(q, 0.0)
+    for k in range(4):
+        psi = rng.uniform(-math.pi, math.pi, size=5)
+        v = rng.uniform(0.0, 7.0, size=5)
+        state, out = law.tick(state, q, psi, v, Obstacles(centre, radius), 0.05 * k)
+        for arr in (
+            out.u,
+            out.setpoint.heading_rad,
+            out.setpoint.speed_m_s,
+            out.diagnostics.p,
+            out.diagnostics.weights,
+        ):
+            assert np.all(np.isfinite(arr))
+        assert np.all(out.setpoint.speed_m_s <= Limits().v_max_m_s + 1e-12)
+
+
+def test_impossible_inputs_raise() -> None:
+    law = make_law()
+    state = law.initial_state(np.zeros((5, 2)), 0.0)
+    obs = Obstacles.none()
+    z5 = np.zeros(5)
+    with pytest.raises(ValueError, match="shape"):
+        law.tick(state, np.zeros((4, 2)), z5[:4], z5[:4], obs, 0.0)
+    with pytest.raises(ValueError, match="finite"):
+        law.tick(state, np.full((5, 2), np.nan), z5, z5, obs, 0.0)
+    with pytest.raises(ValueError, match=">= 0"):
+        law.tick(state, np.zeros((5, 2)), z5, -np.ones(5), obs, 0.0)
+    state, _ = law.tick(state, np.zeros((5, 2)), z5, np.ones(5), obs, 1.0)
+    with pytest.raises(ValueError, match="backwards"):
+        law.tick(state, np.zeros((5, 2)), z5, np.ones(5), obs, 0.5)
+    with pytest.raises(ValueError, match="control_dt_s"):
+        GuidanceLaw(FORMATION, LawParams(), Limits(), Method.APF, Plant.FW, 0.0)
+    with pytest.raises(ValueError, match="active"):
+        law.tick(state, np.zeros((5, 2)), z5, np.ones(5), obs, 2.0, active=np.ones(3, bool))
+
+
+def test_reform_adjacency_keeps_every_active_follower_connected() -> None:
+    for lost in range(4):
+        active = np.ones(5, dtype=bool)
+        active[lost] = False
+        adj = reform_adjacency(A_PAPER, active, 4)
+        assert np.all(adj[lost] == 0) and np.all(adj[:, lost] == 0)
+        assert reaches_leader(adj, active, 4)
+    # losing uav2 (index 1): uav3 listened to it and inherits its source, the leader
+    active = np.array([True, False, True, True, True])
+    adj = reform_adjacency(A_PAPER, active, 4)
+    assert adj[2, 4] == 1.0
+    # an isolated follower gets the leader
+    chain = np.zeros((5, 5))
+    chain[0, 1] = chain[1, 2] = chain[2, 3] = chain[3, 4] = 1.0
+    adj = reform_adjacency(chain, np.array([True, True, False, False, True]), 4)
+    assert reaches_leader(adj, np.array([True, True, False, False, True]), 4)
+
+
+def test_promote_leader_keeps_the_slots() -> None:
+    active = np.array([True, True, True, True, False])
+    f2 = promote_leader(FORMATION, active)
+    assert f2.leader == 0  # the slot nearest the old leader's (ties: lowest index)
+    assert np.allclose(f2.goals[active], FORMATION.goals[active])
+    assert np.all(f2.adjacency[f2.leader] == 0)
+    assert reaches_leader(f2.adjacency, active, f2.leader)
+    with pytest.raises(ValueError, match="active"):
+        promote_leader(FORMATION, active, new_leader=4)
+
+
+def test_lost_aircraft_gets_no_command_and_the_rest_fly_on() -> None:
+    law = make_law()
+    q0 = np.array([[-0.5, 2.5], [-2.5, -0.5], [-2.0, 3.0], [-4.0, -2.5], [0.0, 0.0]])
+    state = law.initial_state(q0, 0.0)
+    active = np.array([True, False, True, True, True])
+    psi, v = np.full(5, math.pi / 4), np.full(5, 2.5)
+    state, out = law.tick(state, q0, psi, v, Obstacles.none(), 0.0, active=active)
+    assert np.all(out.u[1] == 0.0)
+    assert np.all(np.isfinite(out.u))
+    assert reaches_leader(state.adjacency, active, 4)
+
+
+def test_changed_target_re_anchors_the_navigation_point() -> None:
+    law = make_law()
+    q0 = np.zeros((5, 2)) + EPS
+    psi, v = np.full(5, math.pi / 4), np.full(5, 2.5)
+    state = law.initial_state(q0, 0.0)
+    state, out = law.tick(state, q0, psi, v, Obstacles.none(), 2.0)
+    g_before = out.diagnostics.q_gamma.copy()
+    assert np.linalg.norm(g_before) == pytest.approx(5.0)  # v_ref * t
+    new = Formation(A_PAPER, EPS, 4, np.array([-20.0, 0.0]))
+    law2 = law.with_formation(new)
+    state, out = law2.tick(state, q0, psi, v, Obstacles.none(), 2.0)
+    assert np.allclose(out.diagnostics.q_gamma, g_before)
+    state, out = law2.tick(state, q0, psi, v, Obstacles.none(), 3.0)
+    step = out.diagnostics.q_gamma - g_before
+    assert np.linalg.norm(step) == pytest.approx(2.5)
+    assert step[0] < 0  # heading for the new target
+    with pytest.raises(ValueError, match="aircraft"):
+        law.with_formation(Formation(np.zeros((2, 2)), np.zeros((2, 2)), 0, TARGET))
+
+
+def test_arrival_freezes_commands_and_reports_once() -> None:
+    law = make_law(nav_mode=NavMode.STATIC)
+    q = TARGET[None, :] + EPS
+    state = law.initial_state(q, 0.0)
+    psi, v = np.zeros(5), np.full(5, 2.0)
+    state, out = law.tick(state, q, psi, v, Obstacles.none(), 0.0)
+    assert out.arrived.all()
+    assert sorted(e.aircraft for e in out.events if e.kind == "arrived") == [0, 1, 2, 3, 4]
+    assert np.all(out.u == 0.0) and np.allclose(out.setpoint.heading_rad, psi)
+    state, out = law.tick(state, q, psi, v, Obstacles.none(), 0.05)
+    assert not any(e.kind == "arrived" for e in out.events)

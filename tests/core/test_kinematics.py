@@ -1,0 +1,155 @@
+"""Eqs 12-19: H, n = H^-1 u, the constraints, the setpoint lead, FW = DI without saturation."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from guidance.core import kinematics as km
+from guidance.core.formation_law import consensus_term, navigation_term
+from guidance.core.params import G0, LawParams, Limits
+from vehicle_sim.world import AirframeLimits, PlantState, fw_step
+
+LIM = Limits()
+A_PAPER = np.array(
+    [[0, 1, 1, 1, 1], [0, 0, 0, 0, 1], [0, 1, 0, 0, 1], [0, 0, 0, 0, 1], [0, 0, 0, 0, 0]], float
+)
+EPS = np.array([[-1.5, 1.5], [-1.5, -1.5], [-3, 1.5], [-3, -1.5], [0, 0]])
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(-math.pi, math.pi), st.floats(0.1, 10.0))
+def test_h_times_h_inverse_is_identity(psi, v) -> None:
+    h = km.h_matrix(np.array([psi]), np.array([v]))
+    hi = km.h_inverse(np.array([psi]), np.array([v]))
+    assert np.allclose(h[0] @ hi[0], np.eye(2), atol=1e-12)
+    assert np.linalg.det(h[0]) == pytest.approx(v)
+
+
+def test_overload_is_h_inverse_times_u() -> None:
+    rng = np.random.default_rng(1)
+    u = rng.normal(size=(6, 2))
+    psi = rng.uniform(-3, 3, size=6)
+    v = rng.uniform(1, 7, size=6)
+    n_v, n_psi = km.accel_to_overload(u, psi, v)
+    ref = np.einsum("nij,nj->ni", km.h_inverse(psi, v), u)
+    assert np.allclose(np.stack((n_v, n_psi), axis=1), ref)
+
+
+def test_r_min_and_v_max_of_eq_19() -> None:
+    assert km.min_turn_radius(2.0, 8.0) == pytest.approx(0.5)
+    assert LIM.v_max_m_s == pytest.approx(math.sqrt(0.5 * 10 * G0))
+    assert LIM.v_max_m_s == pytest.approx(7.00, abs=0.01)
+    assert km.min_turn_radius(LIM.v_max_m_s, LIM.n_max_m_s2) == pytest.approx(LIM.r_min_m)
+    # omega_lim binds at v / R_min: 2 rad/s at v_min (spec section 4)
+    assert km.turn_rate_limit(np.array([1.0]), LIM)[0] == pytest.approx(2.0)
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    st.floats(-1e4, 1e4), st.floats(-1e4, 1e4), st.floats(-math.pi, math.pi), st.floats(1.0, 7.0)
+)
+def test_saturation_keeps_every_constraint(ux, uy, psi, v) -> None:
+    u = np.array([[ux, uy]])
+    n_v, n_psi = km.accel_to_overload(u, np.array([psi]), np.array([v]))
+    n_v, n_psi = km.saturate(n_v, n_psi, np.array([v]), LIM)
+    assert abs(n_v[0]) <= LIM.a_t_max_m_s2 + 1e-12
+    assert abs(n_psi[0]) <= LIM.w_max_rad_s + 1e-12
+    assert abs(n_psi[0]) <= v / LIM.r_min_m + 1e-12  # turning radius >= R_min
+    assert abs(n_psi[0]) * v <= LIM.n_max_m_s2 + 1e-9  # lateral load <= n_max
+    _q, _psi2, v2 = km.fw_euler_step(
+        np.zeros((1, 2)), np.array([psi]), np.array([v]), n_v, n_psi, LIM, 0.01
+    )
+    assert LIM.v_min_m_s <= v2[0] <= LIM.v_max_m_s
+    sp = km.setpoint_from_overload(
+        np.array([psi]), np.array([v]), n_v, n_psi, LIM, 50.0, 0.05, 0.6, 0.6
+    )
+    assert LIM.v_min_m_s <= sp.speed_m_s[0] <= LIM.v_max_m_s
+    assert -math.pi < sp.heading_rad[0] <= math.pi
+
+
+def test_setpoint_lead_reproduces_the_spec_integration_through_the_inner_loop() -> None:
+    af = AirframeLimits()
+    control_dt, dt = 0.05, 0.01
+    gain = km.inner_loop_gain(control_dt, af.tau_heading_s, dt)
+    assert gain == pytest.approx(1 - 0.8**5)
+    psi0, v0 = np.array([0.3]), np.array([5.0])
+    n_v, n_psi = np.array([1.0]), np.array([0.5])
+    sp = km.setpoint_from_overload(psi0, v0, n_v, n_psi, LIM, 50.0, control_dt, gain, gain)
+    state = PlantState.initial(np.zeros((1, 2)), psi0, v0)
+    for _ in range(5):
+        state = fw_step(state, sp.heading_rad, sp.speed_m_s, sp.altitude_m, af, dt)
+    # over one control period the heading and speed change as psi += n_psi T, v += n_v T
+    assert state.psi[0] - psi0[0] == pytest.approx(n_psi[0] * control_dt, abs=1e-12)
+    assert state.v[0] - v0[0] == pytest.approx(n_v[0] * control_dt, abs=1e-12)
+
+
+def _law_u(q: np.ndarray, p: np.ndarray, prm: LawParams) -> np.ndarray:
+    """Eq 20 without obstacles, static target, constant weights: a smooth u(q, p)."""
+    w1 = np.full(5, 1.3)
+    goal = np.array([15.0, 15.0])
+    q_nav = goal[None, :] + EPS
+    return consensus_term(q, p, EPS, A_PAPER, w1, np.ones(5), prm) + navigation_term(
+        q, p, q_nav, np.zeros((5, 2)), prm
+    )
+
+
+def test_fw_and_di_agree_without_saturation() -> None:
+    # eq 16 makes the FW plant (eq 12 with n = H^-1 u) the DI of eq 17 when nothing saturates;
+    # integrate both with RK4 (spec 1.7: optional) and compare the positions.
+    prm = replace(LawParams(), c1_gamma=0.2, c2_gamma=0.5)
+    q0 = np.array([[-0.5, 2.5], [-2.5, -0.5], [-2.0, 3.0], [-4.0, -2.5], [0.0, 0.0]])
+    psi0, v0 = np.full(5, math.pi / 4), np.full(5, 2.5)
+    dt, steps = 0.01, 300
+
+    def fw_deriv(x: np.ndarray) -> np.ndarray:
+        q, v, psi = x[:, :2], x[:, 2], x[:, 3]
+        p = km.velocity(psi, v)
+        n_v, n_psi = km.accel_to_overload(_law_u(q, p, prm), psi, v)
+        dq, dv, dpsi = km.fw_derivative(psi, v, n_v, n_psi)
+        return np.column_stack((dq, dv, dpsi))
+
+    def di_deriv(x: np.ndarray) -> np.ndarray:
+        q, p = x[:, :2], x[:, 2:]
+        return np.column_stack((p, _law_u(q, p, prm)))
+
+    def rk4(f, x):
+        k1 = f(x)
+        k2 = f(x + 0.5 * dt * k1)
+        k3 = f(x + 0.5 * dt * k2)
+        k4 = f(x + dt * k3)
+        return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    xf = np.column_stack((q0, v0, psi0))
+    xd = np.column_stack((q0, km.velocity(psi0, v0)))
+    worst_u, slowest = 0.0, np.inf
+    for _ in range(steps):
+        xf, xd = rk4(fw_deriv, xf), rk4(di_deriv, xd)
+        q, p = xd[:, :2], xd[:, 2:]
+        worst_u = max(worst_u, float(np.max(np.abs(_law_u(q, p, prm)))))
+        slowest = min(slowest, float(np.min(xf[:, 2])))
+    # no saturation was active: |n_v| within a_t, v within limits, turn within omega_lim
+    assert worst_u < LIM.a_t_max_m_s2 and slowest > LIM.v_min_m_s
+    assert np.max(np.abs(xf[:, :2] - xd[:, :2])) < 1e-6
+    assert np.max(np.abs(xd[:, :2] - q0)) > 1.0  # they did fly somewhere
+
+
+def test_singular_h_raises() -> None:
+    with pytest.raises(ValueError, match="v > 0"):
+        km.h_inverse(np.array([0.0]), np.array([0.0]))
+    with pytest.raises(ValueError, match="speed"):
+        km.accel_to_overload(np.zeros((1, 2)), np.zeros(1), np.array([-1.0]))
+    with pytest.raises(ValueError, match="finite"):
+        km.accel_to_overload(np.array([[np.inf, 0.0]]), np.zeros(1), np.ones(1))
+    with pytest.raises(ValueError):
+        km.inner_loop_gain(0.0, 0.05)
+
+
+def test_wrap_maps_to_half_open_interval() -> None:
+    a = km.wrap(np.array([math.pi, -math.pi, 3 * math.pi, 0.1]))
+    assert a.tolist() == pytest.approx([math.pi, math.pi, math.pi, 0.1])
