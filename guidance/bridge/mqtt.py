@@ -90,8 +90,11 @@ class MqttBridge:
 
     Use `async with MqttBridge(config, commands) as bridge:` (or `await start()` /
     `await stop()`), then pass `bridge` to the service as one of its observers.
-    `start()` raises BrokerAuthError (credentials refused) or BrokerUnavailable (not
-    reachable within `config.connect_timeout_s`) unless `require_broker=False`.
+    `start()` raises BrokerAuthError when the broker refuses our credentials (always: a
+    configuration error, not something to retry) and BrokerUnavailable when it cannot be
+    reached within `config.connect_timeout_s`; with `require_broker=False` an unreachable
+    broker is only logged after the first attempt, and the bridge keeps trying in the
+    background (events are buffered meanwhile).
     """
 
     def __init__(
@@ -172,14 +175,12 @@ class MqttBridge:
         await self.stop()
 
     async def start(self, *, require_broker: bool = True) -> None:
-        """Start the connection task; by default wait for the first connection."""
+        """Start the connection task and wait for the first attempt's outcome (see class)."""
         if self._runner is not None:
             raise RuntimeError("MqttBridge.start() called twice")
         self._require_broker = require_broker
         first: asyncio.Future[None] = asyncio.get_running_loop().create_future()
         self._runner = asyncio.create_task(self._run(first), name="mqtt-bridge")
-        if not require_broker:
-            return
         try:
             await asyncio.shield(first)
         except BaseException:
@@ -257,7 +258,7 @@ class MqttBridge:
             except MqttConnectError as exc:
                 reason = str(exc)
                 if _is_auth_refusal(exc):
-                    if self._require_broker and not first.done():
+                    if not first.done():
                         first.set_exception(BrokerAuthError(url, reason))
                         return
                     log.error("MQTT broker %s refused our credentials: %s", url, reason)
@@ -270,11 +271,14 @@ class MqttBridge:
                 self._stats.disconnects += 1
                 log.warning("MQTT broker %s lost: %s; reconnecting", url, self._stats.last_error)
             elapsed = loop.time() - started
-            if (
-                self._require_broker
-                and not first.done()
-                and elapsed + backoff > self.config.connect_timeout_s
-            ):
+            if not first.done() and not self._require_broker:
+                log.warning(
+                    "MQTT broker %s not reachable (%s); retrying in the background",
+                    url,
+                    self._stats.last_error,
+                )
+                first.set_result(None)
+            elif not first.done() and elapsed + backoff > self.config.connect_timeout_s:
                 first.set_exception(BrokerUnavailable(url, self._stats.last_error))
                 return
             if self._stopping:

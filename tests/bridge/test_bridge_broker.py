@@ -337,6 +337,10 @@ async def test_password_auth_and_wrong_password(tmp_path, prefix, broker_class, 
         assert b.url in str(err.value)
         assert "password" in str(err.value)
         await bridge.stop()
+        # also when the caller tolerates a missing broker (`guidance fly` does): refused
+        # credentials are a configuration error, never retried in the background
+        with pytest.raises(BrokerAuthError):
+            await MqttBridge(bad).start(require_broker=False)
         anonymous = MqttConfig.from_fields(b.url, topic_prefix=prefix)
         with pytest.raises(BrokerAuthError):
             await MqttBridge(anonymous).start()
@@ -348,3 +352,32 @@ async def test_start_twice_is_an_error(broker, prefix, make_config) -> None:
     async with MqttBridge(make_config(broker, prefix)) as bridge:
         with pytest.raises(RuntimeError):
             await bridge.start()
+
+
+async def test_without_require_broker_the_bridge_waits_for_a_late_broker(
+    tmp_path, prefix, broker_class, subscriber, producer
+) -> None:
+    b = broker_class(tmp_path / "late")  # not started yet
+    cfg = MqttConfig.from_fields(
+        b.url, topic_prefix=prefix, backoff_initial_s=0.05, backoff_max_s=0.2
+    )
+    bridge = MqttBridge(cfg)
+    t0 = time.monotonic()
+    await bridge.start(require_broker=False)  # one failed attempt, then background retries
+    assert time.monotonic() - t0 < 2.0 and not bridge.stats().connected
+    for k in range(5):
+        bridge.on_event(producer.event(k))
+    b.start()
+    try:
+        async with subscriber(b, [f"{prefix}/events"]) as sub:
+            # the subscriber may arrive after the flush: only the count of retries is asserted
+            deadline = time.monotonic() + 5.0
+            while not bridge.stats().connected and time.monotonic() < deadline:
+                await asyncio.sleep(0.05)
+            assert bridge.stats().connected
+            bridge.on_event(producer.event(5))
+            await sub.wait_for(lambda: any(e["seq"] == 6 for e in sub.on("events")))
+        await bridge.stop()
+        assert bridge.stats().events_published == 6
+    finally:
+        b.stop()
