@@ -9,7 +9,9 @@ from hypothesis import strategies as st
 from vehicle_sim.autopilot import GuidanceTable, Kind, guidance_commands
 from vehicle_sim.world import AirframeLimits, PlantState, fw_step, wrap
 
-LIM = AirframeLimits(v_min_m_s=1.0, v_max_m_s=7.0, w_max_rad_s=14.0, r_min_m=0.5, n_max_m_s2=98.0665)
+LIM = AirframeLimits(
+    v_min_m_s=1.0, v_max_m_s=7.0, w_max_rad_s=14.0, r_min_m=0.5, n_max_m_s2=98.0665
+)
 
 command = st.tuples(
     st.sampled_from([Kind.HEADING, Kind.POINT, Kind.PATH, Kind.LOITER]),
@@ -44,14 +46,18 @@ def test_limits_hold_under_random_command_sequences(seq: list[list[tuple]]) -> N
             turn = np.abs(wrap(new.psi - state.psi)) / dt
             assert np.all(turn <= LIM.turn_rate_limit(state.v) + 1e-9)
             r = new.v / np.maximum(turn, 1e-12)  # turn radius >= R_min, load <= n_max
-            assert np.all((turn < 1e-9) | (r >= LIM.r_min_m - 1e-9) | (new.v * turn <= LIM.n_max_m_s2 + 1e-6))
+            assert np.all(
+                (turn < 1e-9) | (r >= LIM.r_min_m - 1e-9) | (new.v * turn <= LIM.n_max_m_s2 + 1e-6)
+            )
             assert np.all(np.abs(new.v - state.v) <= LIM.a_t_max_m_s2 * dt + 1e-12)
             assert np.all(np.abs(new.alt - state.alt) <= LIM.climb_max_m_s * dt + 1e-12)
             state = new
 
 
 def test_loiter_circles_at_least_r_min_around_its_centre() -> None:
-    state = PlantState.initial(np.array([[10.0, 0.0]]), np.array([0.0]), np.array([2.5]), np.array([50.0]))
+    state = PlantState.initial(
+        np.array([[10.0, 0.0]]), np.array([0.0]), np.array([2.5]), np.array([50.0])
+    )
     table = GuidanceTable.create(1)
     table.kind[0] = Kind.LOITER
     table.point[0] = (0.0, 0.0)
@@ -64,4 +70,4 @@ def test_loiter_circles_at_least_r_min_around_its_centre() -> None:
         state = fw_step(state, hc, sc, ac, LIM, 0.01, active)
         if step > 3000:
             d.append(float(np.hypot(*state.q[0])))
-    assert 1.8 < min(d) and max(d) < 2.2  # converged onto the 2 m circle
+    assert min(d) > 1.8 and max(d) < 2.2  # converged onto the 2 m circle

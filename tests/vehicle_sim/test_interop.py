@@ -36,7 +36,11 @@ async def test_mavutil_sees_heartbeat_mode_and_position(flavour: str, mode: str)
         first_mode_after, (hb, pos), _ = await asyncio.to_thread(client)
         assert hb is not None and pos is not None
         assert hb.type == mavutil.mavlink.MAV_TYPE_FIXED_WING
-        want = mavutil.mavlink.MAV_AUTOPILOT_PX4 if flavour == "px4" else mavutil.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+        want = (
+            mavutil.mavlink.MAV_AUTOPILOT_PX4
+            if flavour == "px4"
+            else mavutil.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+        )
         assert hb.autopilot == want
         assert mavutil.mode_string_v10(hb) == mode
         assert abs(pos.lat / 1e7 - 47.397742) < 1e-3 and abs(pos.relative_alt - 50000) < 100
