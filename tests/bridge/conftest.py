@@ -65,6 +65,7 @@ class Broker:
         self.proc: subprocess.Popen[bytes] | None = None
         self.log = workdir / "broker.log"
         self.tls = tls
+        self.plain_port = free_port() if tls else self.port  # subscribers use plain TCP
         if self.kind == "mosquitto":
             self.conf = self._mosquitto_conf(passwords, tls)
         else:
@@ -115,7 +116,9 @@ class Broker:
             lines.append("allow_anonymous true")
         if tls:
             ca, cert, key = tls
-            lines += [f"cafile {ca}", f"certfile {cert}", f"keyfile {key}"]
+            # these lines belong to the TLS listener above; a plain one for test subscribers
+            lines[1:1] = [f"cafile {ca}", f"certfile {cert}", f"keyfile {key}"]
+            lines.append(f"listener {self.plain_port} 127.0.0.1")
         conf = self.workdir / "mosquitto.conf"
         conf.write_text("\n".join(lines) + "\n")
         return conf
@@ -184,6 +187,52 @@ def own_broker(tmp_path: Path) -> Iterator[Broker]:
     b.stop(signal.SIGKILL)
 
 
+@pytest.fixture(scope="session")
+def tls_files(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]:
+    """A throw-away CA and a server certificate for localhost / 127.0.0.1 (openssl)."""
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl is needed to make test certificates")
+    d = tmp_path_factory.mktemp("tls")
+    ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes"]
+
+    def run(*args: str) -> None:
+        subprocess.run(["openssl", *args], cwd=d, check=True, capture_output=True)
+
+    run(
+        "req",
+        "-x509",
+        *ec,
+        "-keyout",
+        "ca.key",
+        "-out",
+        "ca.pem",
+        "-days",
+        "2",
+        "-subj",
+        "/CN=ltm-guidance test CA",
+    )
+    run("req", *ec, "-keyout", "server.key", "-out", "server.csr", "-subj", "/CN=localhost")
+    (d / "san.ext").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
+    run(
+        "x509",
+        "-req",
+        "-in",
+        "server.csr",
+        "-CA",
+        "ca.pem",
+        "-CAkey",
+        "ca.key",
+        "-CAcreateserial",
+        "-out",
+        "server.pem",
+        "-days",
+        "2",
+        "-extfile",
+        "san.ext",
+    )
+    return d / "ca.pem", d / "server.pem", d / "server.key"
+
+
 @pytest.fixture
 def broker_class() -> type[Broker]:
     return Broker
@@ -248,7 +297,7 @@ class Subscriber:
             try:
                 async with aiomqtt.Client(
                     "127.0.0.1",
-                    self.broker.port,
+                    self.broker.plain_port,
                     identifier=self.client_id,
                     clean_session=not self.persistent,
                     username=self.username,

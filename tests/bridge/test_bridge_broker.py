@@ -381,3 +381,29 @@ async def test_without_require_broker_the_bridge_waits_for_a_late_broker(
         assert bridge.stats().events_published == 6
     finally:
         b.stop()
+
+
+# paho-mqtt 2.2 leaves the SSLSocket of a failed TLS handshake for the garbage collector
+# (its _create_socket does not close it); that warning is paho's, not ours
+@pytest.mark.filterwarnings("ignore::ResourceWarning")
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+async def test_mqtts_with_a_ca_file(tmp_path, prefix, broker_class, tls_files, subscriber) -> None:
+    if broker_class.kind_available() != "mosquitto":
+        pytest.skip("the TLS listener is mosquitto's")
+    ca = tls_files[0]
+    b = broker_class(tmp_path / "tls", tls=tls_files)
+    b.start()
+    try:
+        assert b.url.startswith("mqtts://localhost:")
+        cfg = MqttConfig.from_fields(b.url, topic_prefix=prefix, ca_file=ca)
+        async with subscriber(b, [f"{prefix}/status"]) as sub, MqttBridge(cfg) as bridge:
+            assert bridge.stats().connected
+            await sub.wait_for(lambda: len(sub.on("status")) >= 1)
+        assert sub.on("status")[0]["status"] == "online"
+        # without the CA the broker's certificate is not trusted: a clear error at start
+        untrusted = MqttConfig.from_fields(b.url, topic_prefix=prefix, connect_timeout_s=0.5)
+        with pytest.raises(BrokerUnavailable) as err:
+            await MqttBridge(untrusted).start()
+        assert "certificate" in str(err.value).lower() and b.url in str(err.value)
+    finally:
+        b.stop()
