@@ -48,7 +48,7 @@ from guidance.mavlink.autopilots import (
     PX4_PRE_OFFBOARD_STREAM_S,
     AutopilotKind,
 )
-from guidance.mavlink.errors import LinkError
+from guidance.mavlink.errors import CommandRejected, LinkError
 from guidance.mavlink.urls import ConnectionUrl
 from guidance.mavlink.vehicle import VehicleProxy, VehicleStateError
 
@@ -99,6 +99,14 @@ class ServiceConfig:
     stale_after_s: float = 0.25  # a state older than this (vehicle time) counts as stale
     max_duration_s: float | None = None  # default: the scenario's duration_s
     out_dir: Path | None = None
+    # the autopilot's inner loop as the law's setpoint lead models it (core GuidanceLaw);
+    # defaults: the bundled simulator's airframe (vehicle_sim.world.AirframeLimits)
+    record_after_s: float = 0.5  # vehicle seconds recorded after the last arrival
+    # radius the aircraft loiter at when handed back (PARAM_SET at start-up; None: leave it)
+    loiter_radius_m: float | None = None
+    tau_heading_s: float = 0.05
+    tau_speed_s: float = 0.05
+    inner_dt_s: float | None = None  # default: the scenario's physics_dt_s
 
     def __post_init__(self) -> None:
         seen: dict[tuple[str, int], str] = {}
@@ -206,19 +214,26 @@ class FlightResult:
 class Law:
     """Holder of the core law and its state; formation changes keep the state (core API)."""
 
-    def __init__(self, scenario: Scenario, formation: Formation, q0: FloatArray, t0: float) -> None:
+    def __init__(
+        self, config: ServiceConfig, formation: Formation, q0: FloatArray, t0: float
+    ) -> None:
         from guidance.core.formation_law import GuidanceLaw
 
+        sc = config.scenario
         self.impl = GuidanceLaw(
             formation,
-            scenario.params,
-            scenario.limits,
-            scenario.method,
-            scenario.plant,
-            1.0 / scenario.control_rate_hz,
-            altitude_m=scenario.altitude_m,
+            sc.params,
+            sc.limits,
+            sc.method,
+            sc.plant,
+            1.0 / sc.control_rate_hz,
+            tau_heading_s=config.tau_heading_s,
+            tau_speed_s=config.tau_speed_s,
+            inner_dt_s=config.inner_dt_s if config.inner_dt_s is not None else sc.physics_dt_s,
+            altitude_m=sc.altitude_m,
         )
         self.state: Any = self.impl.initial_state(q0, t0)
+        self.q_gamma = np.asarray(self.state.gamma_anchor, dtype=np.float64)
 
     def tick(
         self,
@@ -232,6 +247,7 @@ class Law:
         if math.isfinite(self.state.t) and t <= self.state.t:
             t = self.state.t + 1e-6  # the projected vehicle clock may step back a little
         self.state, out = self.impl.tick(self.state, q, psi, v, obstacles, t, active=active)
+        self.q_gamma = np.asarray(out.diagnostics.q_gamma, dtype=np.float64)
         return out
 
     def set_formation(self, formation: Formation, reset_arrival: bool) -> None:
@@ -243,10 +259,7 @@ class Law:
             )
 
     def gamma(self) -> FloatArray:
-        if not math.isfinite(self.state.t):
-            return np.asarray(self.state.gamma_anchor, dtype=np.float64)
-        q_gamma, _, _ = self.impl.gamma(self.state, self.state.t)
-        return np.asarray(q_gamma, dtype=np.float64)
+        return self.q_gamma
 
     @property
     def arrival_t(self) -> FloatArray:
@@ -440,24 +453,39 @@ class FormationService:
         await self._hand_back_all(shielded=True)
         return self._finish(reason)
 
-    async def _bring_up_all(self) -> None:
+    async def _all(self, make: Callable[[Slot], Any], what: str) -> None:
+        """Run one start-up step for every aircraft at once; the first failure is raised."""
         for s in self.slots:
-            s.task = asyncio.create_task(self._bring_up(s), name=f"bring-up-{s.cfg.id}")
+            s.task = asyncio.create_task(make(s), name=f"{what}-{s.cfg.id}")
         results = await asyncio.gather(
             *(s.task for s in self.slots if s.task), return_exceptions=True
         )
         errors = [r for r in results if isinstance(r, BaseException)]
+        for e in errors:
+            if isinstance(e, asyncio.CancelledError):
+                raise e
         if errors:
-            for e in errors:
-                if isinstance(e, asyncio.CancelledError):
-                    raise e
-            first = errors[0]
             if len(errors) > 1:
                 log.error(
-                    "start-up failed for %d aircraft: %s", len(errors), "; ".join(map(str, errors))
+                    "%s failed for %d aircraft: %s", what, len(errors), "; ".join(map(str, errors))
                 )
-            raise first
-        # everyone is in the guided interface: the law starts now, from where they are
+            raise errors[0]
+
+    async def _bring_up_all(self) -> None:
+        """Start-up in steps taken by the whole fleet together, so the formation starts from
+        where the aircraft are at one instant: connect -> (take off) -> stream setpoints
+        where the autopilot wants them first (PX4) -> switch everyone to the guided interface
+        together -> the law starts."""
+        await self._all(self._bring_up, "connect")
+        for s in self.slots:
+            self._set_phase(s, Phase.ENTERING)
+        if any(
+            s.proxy.adapter is not None and s.proxy.adapter.stream_before_mode for s in self.slots
+        ):
+            # PX4 wants the stream for more than a second (its clock) before the switch
+            scale = self.config.time_scale or self._ref_slot().proxy.clock.scale
+            await asyncio.sleep(PX4_PRE_OFFBOARD_STREAM_S / scale)
+        await self._all(lambda s: self._enter_guided(s, stream_first=False), "enter")
         self._start_law()
 
     async def _bring_up(self, slot: Slot) -> None:
@@ -498,6 +526,9 @@ class FormationService:
         if cfg.sense_obstacles:
             with contextlib.suppress(Exception):
                 link.set_message_interval(slot.cfg.system_id, MSG_OBSTACLE_DISTANCE, 10.0)
+        if cfg.loiter_radius_m is not None and p.adapter is not None:
+            # a slot spacing of metres wants tight circles once an aircraft is handed back
+            link.send(p.adapter.loiter_radius(cfg.loiter_radius_m), slot.cfg.system_id)
         assert p.heartbeat is not None
         if cfg.takeoff and not p.heartbeat.armed:
             self._set_phase(slot, Phase.TAKEOFF)
@@ -505,7 +536,6 @@ class FormationService:
             for spec in p.adapter.takeoff(p.state.where(), cfg.takeoff_alt_m):
                 await p.command(spec)
             await self._wait_altitude(slot, 0.9 * cfg.takeoff_alt_m)
-        await self._enter_guided(slot)
 
     async def _wait_altitude(self, slot: Slot, alt_m: float) -> None:
         p = slot.proxy
@@ -517,28 +547,28 @@ class FormationService:
                 raise VehicleStateError(slot.cfg.system_id, f"did not climb to {alt_m:g} m")
             await asyncio.sleep(0.02)
 
-    async def _enter_guided(self, slot: Slot) -> None:
-        """Into GUIDED / OFFBOARD. PX4: the loop streams setpoints first (phase ENTERING)."""
+    async def _enter_guided(self, slot: Slot, stream_first: bool = True) -> None:
+        """Into GUIDED / OFFBOARD. PX4: the loop streams setpoints first (phase ENTERING).
+
+        The accepted COMMAND_ACK is taken as the switch (the heartbeat confirming it comes up
+        to a second later; `_update_links` watches the mode from then on).
+        """
         p = slot.proxy
         assert p.adapter is not None
         self._set_phase(slot, Phase.ENTERING)
-        if p.adapter.stream_before_mode:
-            # PX4 wants the stream for more than a second (its clock) before the switch
-            await asyncio.sleep(
-                PX4_PRE_OFFBOARD_STREAM_S / (self.config.time_scale or p.clock.scale)
-            )
+        scale = self.config.time_scale or p.clock.scale
+        if stream_first and p.adapter.stream_before_mode:
+            await asyncio.sleep(PX4_PRE_OFFBOARD_STREAM_S / scale)
         last: BaseException | None = None
-        for _ in range(3):
+        for _ in range(5):
             try:
                 await p.set_guided()
-                await p.wait_mode(
-                    p.in_guided, 3.0 * self.config.command_timeout_s, "in the guided interface"
-                )
                 slot.guided_since_wall = time.monotonic()
                 return
-            except LinkError as exc:
+            except CommandRejected as exc:
+                # PX4 answers TEMPORARILY_REJECTED while its offboard signal is not yet valid
                 last = exc
-                await asyncio.sleep(0.2 / (self.config.time_scale or 1.0))
+                await asyncio.sleep(0.3 / scale)
         assert last is not None
         raise last
 
@@ -547,7 +577,7 @@ class FormationService:
         ref = self._ref_slot()
         self.t0_vehicle_s = ref.proxy.clock.now_s()
         self.t_s = 0.0
-        self.law = Law(self.scenario, self.formation, q, 0.0)
+        self.law = Law(self.config, self.formation, q, 0.0)
         for s in self.slots:
             if s.phase is Phase.ENTERING:
                 self._set_phase(s, Phase.FORMATION)
@@ -571,6 +601,8 @@ class FormationService:
         period = 1.0 / self.scenario.control_rate_hz
         duration = self.config.max_duration_s or self.scenario.duration_s
         next_vehicle_t: float | None = None
+        ended: str | None = None
+        end_t = math.inf
         while True:
             ref = self._ref_slot()
             scale = self.config.time_scale or (
@@ -599,10 +631,13 @@ class FormationService:
             self._drain_commands()
             end = self._tick(wake)
             self.stats.add(lateness, time.monotonic() - wake)
-            if end is not None:
-                return end
+            if end is not None and ended is None:
+                # keep recording a moment after the last arrival: telemetry lags the truth
+                ended, end_t = end, self.t_s + self.config.record_after_s
+            if ended is not None and self.t_s >= end_t:
+                return ended
             if self.law is not None and self.t_s >= duration:
-                return "duration"
+                return ended or "duration"
 
     def _fleet_arrays(
         self, wall: float, count: bool = True
@@ -1082,23 +1117,17 @@ def fit_discs(
 
 
 class _StreamingCsv:
-    """trajectories.csv written row by row (flushed), so a killed run keeps what it flew."""
+    """trajectories.csv (guidance.record's columns) written row by row and flushed, so a
+    killed run keeps what it flew; rewritten atomically by `guidance.record` at the end."""
 
     def __init__(self, path: Path, ids: Sequence[str]) -> None:
+        from guidance.record import CSV_COLUMNS
+
         path.parent.mkdir(parents=True, exist_ok=True)
+        self.path = path
+        self.ids = tuple(ids)
         self._f: Any = open(path, "w", encoding="utf-8", newline="")  # noqa: SIM115
-        cols = ["t_s"]
-        for a in ids:
-            cols += [
-                f"{a}_x_m",
-                f"{a}_y_m",
-                f"{a}_psi_rad",
-                f"{a}_v_m_s",
-                f"{a}_heading_cmd_rad",
-                f"{a}_speed_cmd_m_s",
-            ]
-        cols += ["gamma_x_m", "gamma_y_m"]
-        self._f.write(",".join(cols) + "\n")
+        self._f.write(",".join(CSV_COLUMNS) + "\n")
         self._f.flush()
 
     def row(
@@ -1113,18 +1142,33 @@ class _StreamingCsv:
     ) -> None:
         if self._f is None:
             return
-        vals = [f"{t:.4f}"]
-        for i in range(q.shape[0]):
-            vals += [
-                f"{q[i, 0]:.4f}",
-                f"{q[i, 1]:.4f}",
-                f"{psi[i]:.5f}",
-                f"{v[i]:.4f}",
-                "" if not math.isfinite(heading[i]) else f"{heading[i]:.5f}",
-                "" if not math.isfinite(speed[i]) else f"{speed[i]:.4f}",
-            ]
-        vals += ["" if not math.isfinite(g) else f"{g:.4f}" for g in gamma]
-        self._f.write(",".join(vals) + "\n")
+
+        def c(x: float, fmt: str) -> str:
+            return "" if not math.isfinite(x) else format(x, fmt)
+
+        def compass(x: float) -> float:
+            d = (90.0 - math.degrees(x)) % 360.0
+            return 0.0 if d >= 360.0 else d
+
+        lines = []
+        for i, a in enumerate(self.ids):
+            lines.append(
+                ",".join(
+                    (
+                        c(t, ".4f"),
+                        a,
+                        c(q[i, 0], ".4f"),
+                        c(q[i, 1], ".4f"),
+                        c(psi[i], ".6f"),
+                        c(compass(psi[i]), ".3f"),
+                        c(v[i], ".4f"),
+                        c(heading[i], ".6f"),
+                        c(compass(heading[i]), ".3f") if math.isfinite(heading[i]) else "",
+                        c(speed[i], ".4f"),
+                    )
+                )
+            )
+        self._f.write("\n".join(lines) + "\n")
         self._f.flush()
 
     def close(self) -> None:

@@ -233,6 +233,22 @@ class Adapter:
     def mode_name(self, custom_mode: int) -> str:
         raise NotImplementedError
 
+    loiter_radius_param = b""
+
+    def param_set(self, name: bytes, value: float) -> mavlink.MAVLink_message:
+        """PARAM_SET of a REAL32 parameter (both autopilots' parameters here are REAL32)."""
+        return mavlink.MAVLink_param_set_message(
+            self.target_system,
+            self.target_component,
+            name,
+            float(value),
+            mavlink.MAV_PARAM_TYPE_REAL32,
+        )
+
+    def loiter_radius(self, radius_m: float) -> mavlink.MAVLink_message:
+        """The radius the autopilot loiters (holds) at: NAV_LOITER_RAD / WP_LOITER_RAD."""
+        return self.param_set(self.loiter_radius_param, radius_m)
+
     def setpoint(
         self, where: Where, heading_rad: float, speed_m_s: float, alt_rel_m: float
     ) -> list[mavlink.MAVLink_message]:
@@ -249,6 +265,7 @@ class ArduPlaneAdapter(Adapter):
     """
 
     kind = AutopilotKind.ARDUPILOT
+    loiter_radius_param = b"WP_LOITER_RAD"
 
     def __init__(self, target_system: int, target_component: int = 1) -> None:
         super().__init__(target_system, target_component)
@@ -354,6 +371,7 @@ class Px4Adapter(Adapter):
 
     kind = AutopilotKind.PX4
     stream_before_mode = True
+    loiter_radius_param = b"NAV_LOITER_RAD"
 
     def __init__(
         self,
@@ -370,13 +388,7 @@ class Px4Adapter(Adapter):
 
     def speed_message(self, speed_m_s: float) -> mavlink.MAVLink_message:
         """PARAM_SET FW_AIRSPD_TRIM (REAL32): PX4's cruise airspeed in offboard."""
-        return mavlink.MAVLink_param_set_message(
-            self.target_system,
-            self.target_component,
-            b"FW_AIRSPD_TRIM",
-            float(speed_m_s),
-            mavlink.MAV_PARAM_TYPE_REAL32,
-        )
+        return self.param_set(b"FW_AIRSPD_TRIM", speed_m_s)
 
     def guided_mode(self) -> CommandSpec:
         return set_mode_params(PX4_MAIN_OFFBOARD)
