@@ -15,14 +15,17 @@ Implements /tmp/team/LINK_API.md. Refinements of that contract (same shape):
   `CommandRejected(command, result, system_id)`: extra trailing fields, same leading ones.
 - `send(msg, system_id=None)`: None sends to every peer (for udpin: every address heard);
   with a system id on a many-peer transport (udpin, tcpin) it goes to the address last
-  heard from that system, `NotConnected` if never heard. On single-peer transports
-  (udpout, tcpout, serial) the system id only selects nothing; the one peer gets it.
-- Added: `wait_for_system(system_id=None, timeout_s=...) -> int` (first HEARTBEAT, raises
-  `LinkTimeout(url, timeout_s)`), `wait_message(system_id, type, timeout_s, predicate)`,
-  `remove_handler`, `measure_timesync(system_id, timeout_s) -> TimesyncSample`,
-  `request_message_interval(...)` (awaits the ack), `local_address`, `systems()`,
-  `LinkStats.systems[sysid]` (last_seen monotonic s, messages, peers that system came from:
-  two aircraft with one system id show up as two peers).
+  heard from that system, `NotConnected` if never heard. Single-peer transports (udpout,
+  tcpout, serial) have one destination, whatever the system id.
+- Added: `wait_for_system(system_id=None, timeout_s=3.0) -> int` (a HEARTBEAT heard within
+  the last timeout_s, or the next one; raises `LinkTimeout(url, timeout_s)`);
+  `wait_message(system_id, msg_type, timeout_s, predicate=None)`; `remove_handler`;
+  `measure_timesync(system_id, timeout_s) -> TimesyncSample`; `request_message_interval`
+  (awaits the ack); `connected`, `local_address`, `systems()`; `LinkStats.systems[sysid]`
+  (last seen / last heartbeat, monotonic s; message count; the peers it came from, so two
+  aircraft with one system id show up as two peers and a warning is logged).
+- The codec is pymavlink's `ardupilotmega` MAVLink 2 dialect (a superset of `common`, so
+  ArduPilot's commands and messages decode); messages built from `common` pack the same.
 - Messages with our own (system, component) ids (a router echoing us) are dropped.
 """
 
@@ -78,6 +81,7 @@ class SystemStats:
     """What the link has heard from one system id."""
 
     last_seen_s: float = 0.0  # time.monotonic() of the last message
+    last_heartbeat_s: float = 0.0  # time.monotonic() of the last HEARTBEAT
     messages: int = 0
     heartbeats: int = 0
     peers: set[Peer] = field(default_factory=set)
@@ -202,6 +206,8 @@ class MavlinkLink:
         transport.on_peer_lost = self._on_peer_lost
         await transport.start()
         self._transport = transport
+        if self._heartbeat_task is not None and not self._heartbeat_task.done():
+            return  # still running from before a stream loss: it picks up the new transport
         if self.heartbeat_hz > 0:
             self._heartbeat_task = asyncio.create_task(
                 self._heartbeat_loop(), name=f"heartbeat {self.url}"
@@ -299,6 +305,7 @@ class MavlinkLink:
         mtype: str = msg.get_type()
         if mtype == "HEARTBEAT":
             st.heartbeats += 1
+            st.last_heartbeat_s = st.last_seen_s
         elif mtype == "COMMAND_ACK":
             q = self._acks.get((sid, int(msg.command)))
             if q is not None:
@@ -364,12 +371,17 @@ class MavlinkLink:
                 self._waiters.remove(entry)
 
     async def wait_for_system(self, system_id: int | None = None, timeout_s: float = 3.0) -> int:
-        """Wait for a HEARTBEAT from `system_id` (None: any); return its system id.
+        """A system that sent a HEARTBEAT within the last `timeout_s`, else wait for one.
 
-        Raises LinkTimeout(url, timeout_s) naming the URL.
+        `system_id` None: any system. Returns its system id; raises LinkTimeout(url, timeout_s).
         """
         if not self.connected:
             raise NotConnected(str(self.url), "the link is not open")
+        now = time.monotonic()
+        for sid, st in self.stats.systems.items():
+            fresh = st.heartbeats > 0 and now - st.last_heartbeat_s <= timeout_s
+            if fresh and (system_id is None or sid == system_id):
+                return sid
         msg = await self.wait_message(system_id, "HEARTBEAT", timeout_s)
         return int(msg.get_srcSystem())
 

@@ -357,8 +357,22 @@ async def test_reopen_after_close(make_peer: Any) -> None:
         await link.wait_for_system(1, timeout_s=1)
     async with link:  # the same object, entered again
         p.heartbeat()
-        await link.wait_for_system(1, timeout_s=1)
+        await link.wait_message(1, "HEARTBEAT", timeout_s=1)
     assert link.stats.systems[1].heartbeats == 2
+
+
+async def test_wait_for_system_returns_at_once_for_a_fresh_heartbeat(make_peer: Any) -> None:
+    async with MavlinkLink.open("udpin://127.0.0.1:0", heartbeat_hz=0) as link:
+        p = make_peer(1)
+        await p.udp_to(link.local_address[1])
+        p.heartbeat()
+        await link.wait_for_system(1, timeout_s=1)
+        t0 = time.monotonic()
+        assert await link.wait_for_system(None, timeout_s=1) == 1  # no new heartbeat needed
+        assert time.monotonic() - t0 < 0.05
+        await asyncio.sleep(0.06)
+        with pytest.raises(LinkTimeout):  # the last one is older than timeout_s now
+            await link.wait_for_system(1, timeout_s=0.05)
 
 
 def test_runs_on_uvloop(peer_class: Any) -> None:

@@ -59,6 +59,26 @@ async def test_tcpout_client_and_loss_of_the_server(make_peer: Any) -> None:
         await settle(lambda: not link.connected)
         with pytest.raises(NotConnected):
             link.send(mav2.MAVLink_system_time_message(1, 1))
+        # the server comes back on the same port; the caller re-enters the same link
+        sim2 = make_peer(1)
+        writers: list[asyncio.StreamWriter] = []
+
+        async def serve(r: asyncio.StreamReader, w: asyncio.StreamWriter) -> None:
+            writers.append(w)
+            await sim2._read(r)
+
+        server = await asyncio.start_server(serve, "127.0.0.1", port)
+        try:
+            await link.start()
+            assert link.connected
+            link.send(mav2.MAVLink_system_time_message(9, 9))
+            await sim2.wait_for("SYSTEM_TIME")
+            await sim2.wait_for("HEARTBEAT")  # the heartbeat loop carried on
+        finally:
+            for w in writers:
+                w.close()
+            server.close()
+            await server.wait_closed()
 
 
 async def test_tcpout_to_nothing_is_a_link_error_naming_the_url() -> None:
@@ -146,6 +166,7 @@ async def test_tlog_has_every_message_and_mavutil_reads_it(
         if m.get_type() != "BAD_DATA":
             types.append(m.get_type())
             stamps.append(m._timestamp)
+    log.close()
     assert len(types) == expected
     assert types.count("SYSTEM_TIME") == 5 and "COMMAND_LONG" in types and "COMMAND_ACK" in types
     assert types.count("HEARTBEAT") >= 2  # theirs and ours
