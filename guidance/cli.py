@@ -184,6 +184,11 @@ def _print_summary(m: dict[str, Any]) -> None:
             f"(safety margin {m['safety_margin_m']:g} m)",
         ),
         (
+            "safety margin",
+            f"{m['safety_violations']} violation(s) (approaches closer than "
+            f"{m['safety_margin_m']:g} m to an obstacle's edge)",
+        ),
+        (
             "min separation",
             f"{_fmt(m['min_separation_m'], 'm')} between aircraft "
             f"(collision below {m['collision_distance_m']:g} m)",

@@ -17,6 +17,7 @@ Contacts are counted as episodes: a maximal run of consecutive samples in which 
 from __future__ import annotations
 
 import math
+import re
 from typing import Any
 
 import numpy as np
@@ -66,6 +67,42 @@ def episodes(contact: BoolArray) -> NDArray[np.int64]:
         return np.zeros(c.shape[1:], dtype=np.int64)
     starts = c[0].astype(np.int64) + np.sum(c[1:] & ~c[:-1], axis=0)
     return np.asarray(starts, dtype=np.int64)
+
+
+_CONTACT_DETAIL = re.compile(r"^(obstacle|aircraft) (\d+)$")
+
+
+def event_contacts(traj: Trajectory, m: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Contact episodes the runner itself logged ("collision" events), which it detects at the
+    physics step, finer than the samples: (N, M) aircraft-obstacle and (N, N) aircraft-pair
+    counts (symmetric: the larger of the two directions when both are logged)."""
+    n = traj.n
+    obstacle = np.zeros((n, m), dtype=np.int64)
+    directed = np.zeros((n, n), dtype=np.int64)
+    for ev in traj.events:
+        match = _CONTACT_DETAIL.match(ev.detail) if ev.kind == "collision" else None
+        if match is None or not 0 <= ev.aircraft < n:
+            continue
+        other = int(match.group(2))
+        if match.group(1) == "obstacle" and other < m:
+            obstacle[ev.aircraft, other] += 1
+        elif match.group(1) == "aircraft" and other < n and other != ev.aircraft:
+            directed[ev.aircraft, other] += 1
+    return obstacle, np.maximum(directed, directed.T)
+
+
+def _first_contact_times(traj: Trajectory) -> dict[tuple[str, int, int], float]:
+    """Earliest logged collision time per (kind, aircraft, other); aircraft pairs as (i < j)."""
+    out: dict[tuple[str, int, int], float] = {}
+    for ev in traj.events:
+        match = _CONTACT_DETAIL.match(ev.detail) if ev.kind == "collision" else None
+        if match is None:
+            continue
+        kind, other = match.group(1), int(match.group(2))
+        a, b = (ev.aircraft, other) if kind == "obstacle" else sorted((ev.aircraft, other))
+        key = (kind, int(a), int(b))
+        out[key] = min(out.get(key, math.inf), float(ev.t))
+    return out
 
 
 def clearance_series(scenario: Scenario, traj: Trajectory) -> FloatArray:
@@ -200,28 +237,37 @@ def compute_metrics(
     iu, ju = np.triu_indices(n, k=1)
     pair_sep = sep[:, iu, ju]  # (T, pairs)
     aircraft_contacts = episodes(pair_sep < p.d_coll_u_m)  # (pairs,)
+    # a contact shorter than a sample period shows only in the runner's own events
+    logged_o, logged_a = event_contacts(traj, m)
+    obstacle_contacts = np.maximum(obstacle_contacts, logged_o)
+    aircraft_contacts = np.maximum(aircraft_contacts, logged_a[iu, ju])
 
     contacts: list[dict[str, Any]] = []
+    first_logged = _first_contact_times(traj)
     for i, o in zip(*np.nonzero(obstacle_contacts), strict=True):
-        first = int(np.argmax(clear[:, i, o] < 0.0))
+        touching = clear[:, i, o] < 0.0
+        first = float(t[int(np.argmax(touching))]) if np.any(touching) else math.inf
+        first = min(first, first_logged.get(("obstacle", int(i), int(o)), math.inf))
         contacts.append(
             {
                 "kind": "obstacle",
                 "aircraft": ids[int(i)],
                 "with": obs_ids[int(o)],
                 "episodes": int(obstacle_contacts[i, o]),
-                "first_t_s": _num(t[first]),
+                "first_t_s": _num(first),
             }
         )
     for k in np.nonzero(aircraft_contacts)[0]:
-        first = int(np.argmax(pair_sep[:, k] < p.d_coll_u_m))
+        touching = pair_sep[:, k] < p.d_coll_u_m
+        first = float(t[int(np.argmax(touching))]) if np.any(touching) else math.inf
+        first = min(first, first_logged.get(("aircraft", int(iu[k]), int(ju[k])), math.inf))
         contacts.append(
             {
                 "kind": "aircraft",
                 "aircraft": ids[int(iu[k])],
                 "with": ids[int(ju[k])],
                 "episodes": int(aircraft_contacts[k]),
-                "first_t_s": _num(t[first]),
+                "first_t_s": _num(first),
             }
         )
 

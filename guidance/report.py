@@ -73,6 +73,32 @@ def _summary_line(metrics: Mapping[str, Any] | None) -> str:
     )
 
 
+def _snapshots(tr: Trajectory) -> list[int]:
+    """Sample indices every SNAPSHOT_EVERY_S, skipping those where the fleet has hardly moved
+    since the last one kept (a stalled formation would otherwise pile up its graph)."""
+    dt = float(np.median(np.diff(tr.t))) if tr.t.shape[0] > 1 else 1.0
+    step = max(1, round(SNAPSHOT_EVERY_S / dt))
+    kept = [0]
+    for k in range(step, tr.t.shape[0], step):
+        moved = np.hypot(*(tr.q[k] - tr.q[kept[-1]]).T)
+        if float(np.mean(moved)) >= 0.5:
+            kept.append(k)
+    return kept
+
+
+def _stall_marks(tr: Trajectory) -> np.ndarray[Any, np.dtype[np.float64]]:
+    """Positions of stall detections (Algorithm 1), one mark per place (0.3 m apart)."""
+    marks: list[np.ndarray[Any, np.dtype[np.float64]]] = []
+    for ev in tr.events:
+        if ev.kind != "stall" or not 0 <= ev.aircraft < tr.n:
+            continue
+        k = min(int(np.searchsorted(tr.t, ev.t)), tr.t.shape[0] - 1)
+        p = tr.q[k, ev.aircraft]
+        if all(float(np.hypot(*(p - m))) > 0.3 for m in marks):
+            marks.append(p)
+    return np.array(marks, dtype=np.float64).reshape(-1, 2)
+
+
 def plot_trajectories(
     scenario: Scenario,
     trajectory: Trajectory,
@@ -119,9 +145,7 @@ def plot_trajectories(
     ax.plot(tr.gamma[:, 0], tr.gamma[:, 1], color="0.6", lw=0.8, ls=":", zorder=3)
 
     # formation snapshots: graph edges and positions every SNAPSHOT_EVERY_S
-    dt = float(np.median(np.diff(tr.t))) if tr.t.shape[0] > 1 else 1.0
-    step = max(1, round(SNAPSHOT_EVERY_S / dt))
-    snaps = list(range(0, tr.t.shape[0], step))
+    snaps = _snapshots(tr)
     edges = np.argwhere(f.adjacency > 0)
     for k in snaps:
         for i, j in edges:
@@ -164,6 +188,11 @@ def plot_trajectories(
             k_t, k_i = np.nonzero(close)
             ax.plot(tr.q[k_t, k_i, 0], tr.q[k_t, k_i, 1], ".", color="magenta", ms=3, zorder=7)
 
+    # stall detections (Algorithm 1), where they happened
+    stalls = _stall_marks(tr)
+    if stalls.shape[0]:
+        ax.plot(stalls[:, 0], stalls[:, 1], "D", mfc="none", mec="black", ms=6, mew=1.0, zorder=7)
+
     ax.plot(*f.target, "*", color="gold", mec="black", mew=0.7, ms=15, zorder=8)
 
     # frame everything: paths, slots, obstacles and their safety circles
@@ -198,6 +227,10 @@ def plot_trajectories(
             label=f"formation every {SNAPSHOT_EVERY_S:g} s",
         ),
     ]
+    if stalls.shape[0]:
+        handles.append(
+            Line2D([], [], marker="D", ls="", mfc="none", mec="black", label="stall detected")
+        )
     if obs.m:
         handles += [
             Circle((0, 0), 1, facecolor="0.55", edgecolor="0.25", label="obstacle"),

@@ -248,3 +248,33 @@ def test_mismatched_trajectory_is_refused() -> None:
         compute_metrics(make_scenario(), bad)
     with pytest.raises(ValueError, match="obstacle ids"):
         compute_metrics(make_scenario(), tr, obstacle_ids=["a"])
+
+
+def test_contacts_logged_by_the_runner_between_samples_count() -> None:
+    # The samples never touch the obstacle, but the runner (which checks at the physics step)
+    # logged a graze of o1 by the leader at t = 4.97 and one aircraft contact, in both
+    # directions: one episode each, at the logged times.
+    from dataclasses import replace
+
+    from guidance.trajectory import FlightEvent
+
+    sc = make_scenario(obstacles=[(5.0, 2.0, 0.5)])
+    events = (
+        FlightEvent(4.97, 1, "collision", "obstacle 0"),
+        FlightEvent(6.02, 0, "collision", "aircraft 1"),
+        FlightEvent(6.02, 1, "collision", "aircraft 0"),
+        FlightEvent(7.0, 1, "stall", "not a contact"),
+        FlightEvent(7.0, 1, "collision", "unparsable detail"),
+    )
+    tr = replace(make_traj(IN_STEP), events=events)
+    m = compute_metrics(sc, tr)
+    assert m["min_clearance_m"] == pytest.approx(1.5)  # the samples alone show no contact
+    assert m["collisions_obstacle"] == 1 and m["collisions_aircraft"] == 1
+    assert m["collisions"] == 2
+    got = sorted((c["kind"], c["aircraft"], c["with"], c["first_t_s"]) for c in m["contacts"])
+    assert got == [("aircraft", "f", "l", 6.02), ("obstacle", "l", "o1", 4.97)]
+    # when the samples see the same contact, it is not counted twice
+    qf = list(IN_STEP)
+    qf[6] = (5.95, 0.0)
+    tr2 = replace(make_traj(qf), events=events[1:3])
+    assert compute_metrics(sc, tr2)["collisions_aircraft"] == 1
