@@ -94,13 +94,14 @@ def main() -> None:
 
     loop = new_event_loop()
     cpu, rtf, wall = loop.run_until_complete(run())
-    received, sent = q.get(timeout=30)
+    gen_received, gen_sent = q.get(timeout=30)
     gen.join()
     rx = sum(server.stats(a)["rx_messages"] for a in server.ids)
     tx = sum(server.stats(a)["tx_messages"] for a in server.ids)
     print(
         f"{N} aircraft, real time, {wall:.1f} s: CPU {cpu * 100:.1f} % of one core, "
-        f"real-time factor {rtf:.3f}, sim tx {tx} msgs, rx {rx} setpoints, overruns {server.overruns}"
+        f"real-time factor {rtf:.3f}, sim tx {tx} msgs, rx {rx} setpoints, "
+        f"overruns {server.overruns}; load process: {gen_sent} sent, {gen_received} received"
     )
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
     with open("bench/RESULTS.md", "a", encoding="utf-8") as f:

@@ -410,7 +410,7 @@ class Autopilot:
             self.armed = True
             self._emit("armed", "armed")
             return MAV_RESULT_ACCEPTED
-        if not self.on_ground and int(round(p[1])) != FORCE_MAGIC:
+        if not self.on_ground and round(p[1]) != FORCE_MAGIC:
             return self.refused_disarm()
         self.armed = False
         self._emit("disarmed", "disarmed")
@@ -552,7 +552,7 @@ class Px4Autopilot(Autopilot):
             self.set_mode("TAKEOFF")
             return MAV_RESULT_ACCEPTED
         if cmd == mav_common.MAV_CMD_DO_CHANGE_SPEED:
-            if int(round(p[0])) == 0 and p[1] > 1e-6 and not self.on_ground:
+            if round(p[0]) == 0 and p[1] > 1e-6 and not self.on_ground:
                 # FixedwingPositionControl: cruising_speed until the next offboard setpoint
                 sp = min(max(p[1], self.params["FW_AIRSPD_MIN"]), self.params["FW_AIRSPD_MAX"])
                 self.table.speed[self.i] = sp
@@ -813,9 +813,12 @@ class ArduPlaneAutopilot(Autopilot):
                 if self.gcs_failsafe:
                     self.gcs_failsafe = False
                     self._emit("failsafe", "GCS heartbeat back: failsafe cleared")
-        elif mid == mav_common.MAVLINK_MSG_ID_SET_MODE:
-            if msg.target_system == self.system_id and msg.base_mode & 1:
-                self.change_mode(int(msg.custom_mode))
+        elif (
+            mid == mav_common.MAVLINK_MSG_ID_SET_MODE
+            and msg.target_system == self.system_id
+            and msg.base_mode & 1
+        ):
+            self.change_mode(int(msg.custom_mode))
 
     def handle_command(self, cmd: int, p: list[float], frame: int, is_int: bool, now: float) -> int:
         if cmd == mav_common.MAV_CMD_COMPONENT_ARM_DISARM:

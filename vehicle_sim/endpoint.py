@@ -370,16 +370,16 @@ def build_stream(
     vn, ve = v * math.sin(psi), v * math.cos(psi)
     yaw_ned = math.atan2(math.cos(psi), math.sin(psi))  # compass radians in (-pi, pi]
     if msg_id == mav_common.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-        hdg = int(round(float(enu_to_compass_deg(np.array(psi))) * 100.0)) % 36000
+        hdg = round(float(enu_to_compass_deg(np.array(psi))) * 100.0) % 36000
         return d.MAVLink_global_position_int_message(
             ms,
-            int(round(geo_lat * 1e7)),
-            int(round(geo_lon * 1e7)),
-            int(round((geo.alt0_m + alt) * 1000.0)),
-            int(round(alt * 1000.0)),
-            int(round(vn * 100.0)),
-            int(round(ve * 100.0)),
-            int(round(-climb * 100.0)),
+            round(geo_lat * 1e7),
+            round(geo_lon * 1e7),
+            round((geo.alt0_m + alt) * 1000.0),
+            round(alt * 1000.0),
+            round(vn * 100.0),
+            round(ve * 100.0),
+            round(-climb * 100.0),
             hdg,
         )
     if msg_id == mav_common.MAVLINK_MSG_ID_ATTITUDE:
@@ -396,7 +396,7 @@ def build_stream(
             MAV_TYPE_FIXED_WING, ap.autopilot_enum, base, custom, status, 3
         )
     if msg_id == mav_common.MAVLINK_MSG_ID_VFR_HUD:
-        hdg_i = int(round(float(enu_to_compass_deg(np.array(psi))))) % 360
+        hdg_i = round(float(enu_to_compass_deg(np.array(psi)))) % 360
         thr = 0 if ap.on_ground else 50
         return d.MAVLink_vfr_hud_message(v, v, hdg_i, thr, geo.alt0_m + alt, climb)
     if msg_id == mav_common.MAVLINK_MSG_ID_SYS_STATUS:
@@ -405,12 +405,12 @@ def build_stream(
             sensors, sensors, sensors, 100, 12600, -1, 100, 0, 0, 0, 0, 0, 0
         )
     if msg_id == mav_common.MAVLINK_MSG_ID_HOME_POSITION:
-        lat0 = int(round(geo.lat0_deg * 1e7))
-        lon0 = int(round(geo.lon0_deg * 1e7))
+        lat0 = round(geo.lat0_deg * 1e7)
+        lon0 = round(geo.lon0_deg * 1e7)
         return d.MAVLink_home_position_message(
             lat0,
             lon0,
-            int(round(geo.alt0_m * 1000)),
+            round(geo.alt0_m * 1000),
             0.0,
             0.0,
             0.0,

@@ -42,6 +42,6 @@ def ray_distances(
 
 def encode_cm(dist_m: FloatArray, range_m: float) -> NDArray[np.uint16]:
     """Metres -> the message's cm array, with max_distance + 1 for 'nothing seen'."""
-    max_cm = min(int(round(range_m * 100.0)), UINT16_MAX - 2)
+    max_cm = min(round(range_m * 100.0), UINT16_MAX - 2)
     cm = np.where(np.isfinite(dist_m), np.round(dist_m * 100.0), max_cm + 1)
     return np.clip(cm, 0, max_cm + 1).astype(np.uint16)

@@ -30,7 +30,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from vehicle_sim.autopilot import (
     AircraftGeo,
@@ -318,7 +317,7 @@ class SimServer:
                 FaultInjector(self.seed * 1000 + 2 * i + 1),
                 FaultInjector(self.seed * 1000 + 2 * i + 2),
             )
-            await loop.create_datagram_endpoint(lambda link=link: link, local_addr=local)
+            await loop.create_datagram_endpoint(_factory(link), local_addr=local)
             self.links.append(link)
             if a.url.direction == "sim_sends":
                 self.endpoints[a.id] = f"udpin://{a.url.host}:{port}"
@@ -444,7 +443,7 @@ class SimServer:
             q = q + self._noise_rng.normal(0.0, self.position_noise_m, 2)
         lat, lon = self.geo.to_geo(np.array(q[0]), np.array(q[1]))
         rng_cm = None
-        max_cm = min(int(round(self.range_m * 100)), 65533)
+        max_cm = min(round(self.range_m * 100), 65533)
         if msg_id == 330:
             d = ray_distances(
                 q, float(s.psi[i]), self.obstacles.centre, self.obstacles.radius, self.range_m
@@ -614,11 +613,11 @@ def new_event_loop(use_uvloop: bool = True) -> asyncio.AbstractEventLoop:
         try:
             import uvloop
 
-            return uvloop.new_event_loop()  # type: ignore[no-any-return]
+            return uvloop.new_event_loop()
         except ImportError:
             pass
     return asyncio.new_event_loop()
 
 
-def as_bool_array(x: Any) -> NDArray[np.bool_]:
-    return np.asarray(x, dtype=bool)
+def _factory(link: AircraftLink) -> Callable[[], AircraftLink]:
+    return lambda: link

@@ -69,7 +69,6 @@ async def test_px4_offboard_loss_failsafe_fires_at_com_of_loss_t_not_before() ->
             )
         )
         await asyncio.sleep(0.002)
-        t_last = sim.sim_time()
         await asyncio.sleep(0.07)  # 0.7 s simulated < COM_OF_LOSS_T = 1.0 s
         assert sim.truth().modes[0] == "OFFBOARD"
         await asyncio.sleep(0.08)
@@ -118,7 +117,7 @@ async def test_ardupilot_guided_slew_commands_failed_denied_accepted() -> None:
 
 
 async def test_ardupilot_set_mode_message_and_disarm_in_flight_refused() -> None:
-    async with sim_and_gcs("ardupilot", speed=10.0) as (sim, gcs):
+    async with sim_and_gcs("ardupilot", speed=10.0) as (_sim, gcs):
         gcs.send(c.MAVLink_set_mode_message(1, 1, 11))
         await gcs.wait("HEARTBEAT", pred=lambda m: m.custom_mode == 11)
         assert await gcs.command_long(c.MAV_CMD_COMPONENT_ARM_DISARM, 0) == MAV_RESULT_FAILED
@@ -139,7 +138,6 @@ async def test_ardupilot_gcs_failsafe_at_fs_long_timeout_not_before() -> None:
             await asyncio.sleep(0.05)
             gcs.send(c.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
         await asyncio.sleep(0.002)
-        t_last = sim.sim_time()
         await asyncio.sleep(0.15)  # 1.5 s simulated
         assert sim.truth().modes[0] == "GUIDED"
         await asyncio.sleep(0.1)
