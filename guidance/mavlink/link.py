@@ -222,7 +222,7 @@ class MavlinkLink:
             self._heartbeat_task = None
         if self._transport is not None:
             await self._transport.close()
-        err = NotConnected(str(self.url), "the link was closed")
+        err = NotConnected(self.url.display, "the link was closed")
         for _, _, _, fut in self._waiters:
             if not fut.done():
                 fut.set_exception(err)
@@ -365,7 +365,7 @@ class MavlinkLink:
             return await asyncio.wait_for(fut, timeout_s)
         except TimeoutError:
             who = "any system" if system_id is None else f"system {system_id}"
-            raise LinkTimeout(str(self.url), timeout_s, f"{msg_type} from {who}") from None
+            raise LinkTimeout(self.url.display, timeout_s, f"{msg_type} from {who}") from None
         finally:
             if entry in self._waiters:
                 self._waiters.remove(entry)
@@ -376,7 +376,7 @@ class MavlinkLink:
         `system_id` None: any system. Returns its system id; raises LinkTimeout(url, timeout_s).
         """
         if not self.connected:
-            raise NotConnected(str(self.url), "the link is not open")
+            raise NotConnected(self.url.display, "the link is not open")
         now = time.monotonic()
         for sid, st in self.stats.systems.items():
             fresh = st.heartbeats > 0 and now - st.last_heartbeat_s <= timeout_s
@@ -390,16 +390,16 @@ class MavlinkLink:
         """Encode (MAVLink 2, signed if configured) and write; tlog it. See module docstring."""
         t = self._transport
         if t is None or t.closed:
-            raise NotConnected(str(self.url), "the link is not open")
+            raise NotConnected(self.url.display, "the link is not open")
         peer: Peer | None = None
         if system_id is not None and self.url.scheme in _MANY_PEERS:
             peer = self._system_peer.get(system_id)
             if peer is None:
-                raise NotConnected(str(self.url), f"system {system_id} has never been heard")
+                raise NotConnected(self.url.display, f"system {system_id} has never been heard")
         if peer is None and not t.peers:
             if self.url.scheme in _MANY_PEERS:
-                raise NotConnected(str(self.url), "no peer has been heard yet")
-            raise NotConnected(str(self.url), "no connection")
+                raise NotConnected(self.url.display, "no peer has been heard yet")
+            raise NotConnected(self.url.display, "no connection")
         frame = self.codec.encode(msg)
         t.send_bytes(frame, peer)
         if self.tlog is not None:
@@ -458,7 +458,7 @@ class MavlinkLink:
             return await asyncio.wait_for(fut, timeout_s)
         except TimeoutError:
             raise LinkTimeout(
-                str(self.url), timeout_s, f"TIMESYNC answer from system {system_id}"
+                self.url.display, timeout_s, f"TIMESYNC answer from system {system_id}"
             ) from None
         finally:
             if self._timesync.get(system_id) is entry:
@@ -554,7 +554,7 @@ class MavlinkLink:
                     raise CommandTimeout(
                         command,
                         target_system,
-                        str(self.url),
+                        self.url.display,
                         attempts=attempts,
                         timeout_s=timeout_s,
                     )
@@ -568,7 +568,7 @@ class MavlinkLink:
                     raise CommandTimeout(
                         command,
                         target_system,
-                        str(self.url),
+                        self.url.display,
                         attempts=attempts,
                         timeout_s=timeout_s,
                     ) from None

@@ -215,7 +215,7 @@ class MavTransport:
     def send_bytes(self, frame: bytes, peer: Peer | None = None) -> None:
         """Write one frame to `peer`, or to every peer when None; raise NotConnected."""
         if self._closed:
-            raise NotConnected(str(self.url), "the link is closed")
+            raise NotConnected(self.url.display, "the link is closed")
         targets = self.peers if peer is None else [peer]
         for p in targets:
             try:
@@ -224,7 +224,7 @@ class MavTransport:
                 raise
             except OSError as e:
                 self.counters.tx_errors += 1
-                raise NotConnected(str(self.url), f"write failed: {e}") from None
+                raise NotConnected(self.url.display, f"write failed: {e}") from None
             self.counters.tx_messages += 1
             self.counters.tx_bytes += len(frame)
 
@@ -294,7 +294,7 @@ class DatagramTransport(MavTransport):
                     lambda: _DatagramProtocol(self), local_addr=(any_host, 0), family=family
                 )
         except OSError as e:
-            raise LinkError(f"{self.url}: cannot open: {e}") from None
+            raise LinkError(f"{self.url.display}: cannot open: {e}") from None
         self._transport = transport
         self._protocol = proto
 
@@ -311,7 +311,7 @@ class DatagramTransport(MavTransport):
 
     def _write(self, frame: bytes, peer: Peer) -> None:
         if self._transport is None:
-            raise NotConnected(str(self.url), "not started")
+            raise NotConnected(self.url.display, "not started")
         assert isinstance(peer, tuple)
         self._transport.sendto(frame, peer)
 
@@ -380,7 +380,7 @@ class StreamTransport(MavTransport):
             else:
                 await loop.create_connection(lambda: _StreamProtocol(self, "stream"), host, port)
         except OSError as e:
-            raise LinkError(f"{self.url}: cannot open: {e}") from None
+            raise LinkError(f"{self.url.display}: cannot open: {e}") from None
 
     @property
     def peers(self) -> list[Peer]:
@@ -389,7 +389,7 @@ class StreamTransport(MavTransport):
     def _write(self, frame: bytes, peer: Peer) -> None:
         proto = self._connections.get(peer)
         if proto is None or proto.transport is None or proto.transport.is_closing():
-            raise NotConnected(str(self.url), f"no open connection to {peer!r}")
+            raise NotConnected(self.url.display, f"no open connection to {peer!r}")
         proto.transport.write(frame)
 
     async def close(self) -> None:
@@ -430,7 +430,7 @@ class SerialTransport(MavTransport):
 
     async def start(self) -> None:
         if sys.platform == "win32":
-            raise LinkError(f"{self.url}: serial links need a POSIX event loop")
+            raise LinkError(f"{self.url.display}: serial links need a POSIX event loop")
         import serial  # pyserial
 
         try:
@@ -438,7 +438,7 @@ class SerialTransport(MavTransport):
                 self.url.device, self.url.baud, timeout=0, write_timeout=0, exclusive=True
             )
         except (OSError, serial.SerialException) as e:
-            raise LinkError(f"{self.url}: cannot open: {e}") from None
+            raise LinkError(f"{self.url.display}: cannot open: {e}") from None
         self._fd = self._serial.fileno()
         os.set_blocking(self._fd, False)
         self._loop = asyncio.get_running_loop()
@@ -477,7 +477,7 @@ class SerialTransport(MavTransport):
 
     def _write(self, frame: bytes, peer: Peer) -> None:
         if self._fd < 0:
-            raise NotConnected(str(self.url), "not open")
+            raise NotConnected(self.url.display, "not open")
         if self._pending:  # keep order behind what is already queued
             self._pending += frame
             return

@@ -213,6 +213,13 @@ class ConnectionUrl:
         raise _fail(text, "not a recognised form")
 
     @property
+    def display(self) -> str:
+        """For messages: as the user wrote it, with the canonical form when that differs."""
+        typed = self.text.strip()
+        canonical = str(self)
+        return canonical if typed in ("", canonical) else f"{typed} (= {canonical})"
+
+    @property
     def listens(self) -> bool:
         """True where we bind and wait for the peer (udpin, tcpin)."""
         return self.scheme in ("udpin", "tcpin")

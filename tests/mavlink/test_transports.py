@@ -91,6 +91,11 @@ async def test_tcpout_to_nothing_is_a_link_error_naming_the_url() -> None:
     with pytest.raises(LinkError, match=f"tcpout://127.0.0.1:{port}: cannot open"):
         async with MavlinkLink.open(f"tcpout://127.0.0.1:{port}"):
             pass
+    # named as the user wrote it, with the canonical form
+    with pytest.raises(LinkError) as info:
+        async with MavlinkLink.open(f"tcp:127.0.0.1:{port}"):
+            pass
+    assert f"tcp:127.0.0.1:{port} (= tcpout://127.0.0.1:{port}): cannot open" in str(info.value)
 
 
 async def test_serial_over_a_pty_pair() -> None:

@@ -144,6 +144,8 @@ def test_direct_construction_is_checked_and_value_semantics() -> None:
     assert a == b and hash(a) == hash(b) and a.text != b.text
     with pytest.raises(AttributeError):
         a.port = 1  # type: ignore[misc]
+    assert a.display == "udp:127.0.0.1:14550 (= udpin://127.0.0.1:14550)"
+    assert b.display == "udpin://127.0.0.1:14550"
     assert a.listens and not ConnectionUrl.parse("tcp:127.0.0.1:1").listens
     assert a.with_port(9999) == ConnectionUrl.parse("udpin://127.0.0.1:9999")
 
