@@ -27,12 +27,15 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    PrivateAttr,
     Strict,
     ValidationError,
     field_validator,
     model_validator,
 )
 
+from guidance.bridge.config import BrokerUrl
+from guidance.bridge.errors import BridgeConfigError
 from guidance.core.params import G0, LawParams, Limits, Method, NavMode, Plant
 from guidance.core.scenario import Formation, Obstacles, Scenario, StartState
 from guidance.errors import MissionError
@@ -205,7 +208,7 @@ class TlsSpec(_Model):
 class MqttSpec(_Model):
     """MQTT bridge: broker URL, topic prefix, credentials, publication rate."""
 
-    url: Annotated[str, Strict(), Field(pattern=r"^(mqtt|mqtts|ws|wss)://[^\s/:]+(:\d{1,5})?/?$")]
+    url: Text
     topic_prefix: Annotated[
         str, Strict(), Field(pattern=r"^[A-Za-z0-9_.-]+(/[A-Za-z0-9_.-]+)*$")
     ] = "ltm-guidance"
@@ -215,6 +218,17 @@ class MqttSpec(_Model):
     tls: TlsSpec | None = None
     state_rate_hz: Annotated[float, Strict(), AllowInfNan(False), Field(gt=0.0, le=100.0)] = 5.0
     near_miss_margin_m: NonNegReal = 0.25
+
+    @field_validator("url")
+    @classmethod
+    def _url(cls, value: str) -> str:
+        try:
+            BrokerUrl.parse(value)
+        except BridgeConfigError as exc:
+            raise ValueError(
+                f"a broker URL mqtt://HOST[:PORT] or mqtts://... ({exc.expected})"
+            ) from None
+        return value
 
 
 class BridgeSpec(_Model):
@@ -356,6 +370,12 @@ class Mission(_Model):
     sensing: SensingSpec = Field(default_factory=SensingSpec)
     bridge: BridgeSpec = Field(default_factory=BridgeSpec)
     sim: SimSpec = Field(default_factory=SimSpec)
+    _source: str = PrivateAttr(default="<mission>")  # the file it came from, for messages
+
+    @property
+    def source(self) -> str:
+        """The file this mission was loaded from (or what `mission_from_dict` was told)."""
+        return self._source
 
     @field_validator("params", mode="before")
     @classmethod
@@ -527,7 +547,7 @@ class Mission(_Model):
         missing = [a for a in ids if a not in self.sim.start]
         if missing:
             raise MissionError(
-                "<mission " + self.name + ">",
+                self._source,
                 "sim.start",
                 f"a start state for every aircraft to simulate; missing {', '.join(missing)}",
             )
@@ -723,7 +743,7 @@ def mission_from_dict(data: Any, path: str = "<mission>", root: yaml.Node | None
             path, "", f"a mapping of mission keys at the top, got {type(data).__name__}"
         )
     try:
-        return Mission.model_validate(data)
+        mission = Mission.model_validate(data)
     except ValidationError as exc:
         found = list(_errors(exc))
         # An unknown key is usually a misspelt known one: report it before the 'missing' it causes.
@@ -738,6 +758,8 @@ def mission_from_dict(data: Any, path: str = "<mission>", root: yaml.Node | None
         if more:
             expected += f" (and {more} more problem{'s' if more > 1 else ''})"
         raise MissionError(path, _format_path(loc), expected, line) from None
+    mission._source = path
+    return mission
 
 
 def load_mission(path: str | Path) -> Mission:

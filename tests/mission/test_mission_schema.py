@@ -274,6 +274,21 @@ def test_binary_file(tmp_path: Path) -> None:
     assert "UTF-8" in refused(path).expected
 
 
+def test_bridge_section(tmp_path: Path) -> None:
+    good = "\nbridge: {mqtt: {url: 'mqtt://127.0.0.1:1883', state_rate_hz: 2}}\n"
+    m = load_mission(variant(tmp_path, "duration_s: 40.0\n", "duration_s: 40.0" + good))
+    assert m.bridge.mqtt is not None and m.bridge.mqtt.topic_prefix == "ltm-guidance"
+    assert m.bridge.mqtt.state_rate_hz == 2.0
+    for bad, field in [
+        ("{mqtt: {url: 'http://broker'}}", "bridge.mqtt.url"),
+        ("{mqtt: {url: 'mqtt://user:pw@broker'}}", "bridge.mqtt.url"),
+        ("{mqtt: {url: 'mqtt://b', topic_prefix: 'a/#'}}", "bridge.mqtt.topic_prefix"),
+        ("{mqtt: {url: 'mqtt://b', qos: 2}}", "bridge.mqtt.qos"),
+    ]:
+        path = variant(tmp_path, "duration_s: 40.0\n", f"duration_s: 40.0\nbridge: {bad}\n")
+        assert refused(path).field == field, bad
+
+
 def test_signing_needs_exactly_one_source(tmp_path: Path) -> None:
     extra = "\nlink: {signing: {key_env: KEY, key_file: /tmp/k}}\n"
     err = refused(variant(tmp_path, "duration_s: 40.0\n", "duration_s: 40.0" + extra))
@@ -375,7 +390,8 @@ def test_mission_without_sim_start_cannot_be_simulated(tmp_path: Path) -> None:
     m = load_mission(path)  # fine for a flight: the start comes from telemetry
     with pytest.raises(MissionError) as info:
         m.to_scenario()
-    assert info.value.field == "sim.start"
+    assert info.value.field == "sim.start" and info.value.path == str(path)
+    assert m.source == str(path)
 
 
 def test_mission_from_dict_and_model_is_frozen() -> None:
