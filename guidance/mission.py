@@ -34,8 +34,6 @@ from pydantic import (
     model_validator,
 )
 
-from guidance.bridge.config import BrokerUrl
-from guidance.bridge.errors import BridgeConfigError
 from guidance.core.params import G0, LawParams, Limits, Method, NavMode, Plant
 from guidance.core.scenario import Formation, Obstacles, Scenario, StartState
 from guidance.errors import MissionError
@@ -222,6 +220,10 @@ class MqttSpec(_Model):
     @field_validator("url")
     @classmethod
     def _url(cls, value: str) -> str:
+        # imported here: the bridge package pulls in aiomqtt, which a mission file does not need
+        from guidance.bridge.config import BrokerUrl
+        from guidance.bridge.errors import BridgeConfigError
+
         try:
             BrokerUrl.parse(value)
         except BridgeConfigError as exc:
