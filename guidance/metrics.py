@@ -188,6 +188,10 @@ def _closest_approach(
     Side is relative to the aircraft's straight course from its start to its slot: "left"
     when e_course x (q_i - q_o) > 0 (the aircraft is counter-clockwise of the course line
     through the obstacle centre), "right" otherwise.
+
+    Spec S3a writes the left-pass test as (q_5 - q_o) x e_course > 0; with the usual 2-D
+    cross product a x b = a_x b_y - a_y b_x that sign means "right", contradicting its own
+    words ("passes on the left", "CCW"). We follow the words: left = counter-clockwise.
     """
     out: list[dict[str, Any] | None] = []
     if scenario.obstacles.m == 0:
