@@ -100,7 +100,8 @@ def _jsonable(value: Any, where: str = "metrics") -> Any:
     if isinstance(value, int):
         return value
     if isinstance(value, float):
-        return value if math.isfinite(value) else None
+        # 12 significant digits: drops binary noise (10.700000000000001), keeps every real digit
+        return float(f"{value:.12g}") if math.isfinite(value) else None
     if isinstance(value, np.ndarray):
         return [_jsonable(v, where) for v in value.tolist()]
     if isinstance(value, Mapping):

@@ -72,6 +72,11 @@ def test_metrics_json_has_no_nan_and_round_trips(
     assert [p.name for p in tmp_path.iterdir()] == ["metrics.json"]  # no temporary left
 
 
+def test_metrics_json_drops_binary_noise_only() -> None:
+    back = json.loads(metrics_json_text({"a": 10.700000000000001, "b": 0.123456789012, "c": 3}))
+    assert back == {"a": 10.7, "b": 0.123456789012, "c": 3}
+
+
 def test_metrics_json_refuses_what_json_cannot_hold() -> None:
     with pytest.raises(TypeError, match=r"metrics\.when"):
         metrics_json_text({"when": object()})
