@@ -313,6 +313,11 @@ def candidates(
         z_e = sub.z[src_pair]
         r_e = r_av[sub.o[src_pair]]
         ell = np.sqrt(np.maximum(z_e * z_e - r_e * r_e, 0.0)) + r_e
+        # Departure from spec E1 (which has P_k = |S|/2pi here): the distance factor of eqs 4-5
+        # applies to open sectors too, with Delta r = z_e (eq 5, row 1), as it does to gaps
+        # with Delta r = |q - M|; otherwise a sector truncated by the FOV next to a near
+        # obstacle outranks one next to a far obstacle (S6's asymmetric flankers).
+        p[op] = width[op] / TWO_PI * np.exp(-delta * (dr_max_m - np.clip(z_e, 0.0, dr_max_m)))
         direction[op] = phi
         subgoal[op] = qa[op] + ell[:, None] * np.stack((np.cos(phi), np.sin(phi)), axis=1)
     return Candidates(air, kind, direction, p, subgoal, admissible, width)
