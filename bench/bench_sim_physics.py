@@ -9,7 +9,8 @@ import time
 import numpy as np
 
 from vehicle_sim.autopilot import GuidanceTable, Kind, guidance_commands
-from vehicle_sim.world import AirframeLimits, ObstacleField, PlantState, contacts, fw_step
+from vehicle_sim.collisions import ContactChecker
+from vehicle_sim.world import AirframeLimits, ObstacleField, PlantState, fw_step
 
 
 def bench(n: int, seconds: float = 1.0) -> float:
@@ -24,12 +25,13 @@ def bench(n: int, seconds: float = 1.0) -> float:
     table.speed[:] = 3.0
     table.alt[:] = 50.0
     obs = ObstacleField(rng.uniform(-50, 50, (10, 2)), np.full(10, 1.0))
+    check = ContactChecker(n, obs, 0.2)
     steps = 0
     t0 = time.perf_counter()
     while time.perf_counter() - t0 < seconds:
         h, s, a, act = guidance_commands(table, state, lim)
         state = fw_step(state, h, s, a, lim, 0.01, act)
-        contacts(state.q, obs, 0.2)
+        check(state.q)
         steps += 1
     return steps / (time.perf_counter() - t0)
 
@@ -44,7 +46,7 @@ def main() -> None:
     with open("bench/RESULTS.md", "a", encoding="utf-8") as f:
         f.write(f"\n## vehicle_sim fast-time physics step ({stamp})\n\n")
         f.write(
-            "`.venv/bin/python bench/bench_sim_physics.py` - guidance_commands + fw_step + contacts"
+            "`.venv/bin/python bench/bench_sim_physics.py` - guidance_commands + fw_step + ContactChecker"
             " (10 obstacles), all N aircraft per step, median of 5 x 1 s. Other helpers' tests"
             " were running on the 2 cores at the same time.\n\n| N | steps/s |\n| --- | --- |\n"
         )

@@ -41,6 +41,7 @@ from vehicle_sim.autopilot import (
     enu_to_compass_deg,
     guidance_commands,
 )
+from vehicle_sim.collisions import ContactChecker
 from vehicle_sim.endpoint import STREAM_IDS, AircraftLink, build_stream, default_rates
 from vehicle_sim.faults import FaultInjector, LinkFaults
 from vehicle_sim.mission_file import (
@@ -62,7 +63,6 @@ from vehicle_sim.world import (
     FloatArray,
     ObstacleField,
     PlantState,
-    contacts,
     fw_step,
     wrap,
 )
@@ -234,6 +234,7 @@ class SimServer:
         self.position_noise_m = sim.position_noise_m
         self.range_m = sim.range_sensor.range_m
         self._collisions = CollisionMonitor()
+        self._contact = ContactChecker(n, self.obstacles, AIRCRAFT_CONTACT_M)
         self.links: list[AircraftLink] = []
         self.endpoints: dict[str, str] = {}
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -384,8 +385,8 @@ class SimServer:
         self.state = new
         self.steps += 1
         self._steps_since_update += 1
-        c = contacts(new.q, self.obstacles, AIRCRAFT_CONTACT_M)
-        if c.obstacle.size or c.aircraft.size or self._collisions._obs or self._collisions._ac:
+        c = self._contact(new.q)
+        if c.obstacle.size or c.aircraft.size or self._collisions.in_contact:
             new_o, new_a = self._collisions.new_contacts(c)
             for i, o in new_o:
                 self._event(i, "collision", f"COLLISION with obstacle {self.obstacle_ids[o]}")

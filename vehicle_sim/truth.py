@@ -95,6 +95,10 @@ class CollisionMonitor:
         self._obs: set[tuple[int, int]] = set()
         self._ac: set[tuple[int, int]] = set()
 
+    @property
+    def in_contact(self) -> bool:
+        return bool(self._obs or self._ac)
+
     def new_contacts(self, c: Contacts) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
         obs = {(int(a), int(b)) for a, b in c.obstacle}
         ac = {(int(a), int(b)) for a, b in c.aircraft}
