@@ -180,6 +180,7 @@ class Slot:
     task: asyncio.Task[None] | None = None
     error: BaseException | None = None
     guided_since_wall: float | None = None
+    final_task: asyncio.Task[bool] | None = None
 
 
 @dataclass
@@ -813,7 +814,9 @@ class FormationService:
                     # core: an arrived aircraft gets no more commands; the service hands it
                     # to the mission's final action (loiter at its slot, or return)
                     self._set_phase(s, Phase.ARRIVED)
-                    self._spawn(self._final_action(s), f"arrived-{s.cfg.id}")
+                    s.final_task = asyncio.create_task(
+                        self._final_action(s), name=f"arrived-{s.cfg.id}"
+                    )
         self._record(q, psi, v, heading, speed)
         self._publish(q, psi, v)
         busy = (Phase.FORMATION, Phase.ENTERING, Phase.PAUSED, Phase.CONNECTING, Phase.TAKEOFF)
@@ -823,14 +826,47 @@ class FormationService:
             return "arrived"
         return None
 
-    async def _final_action(self, s: Slot) -> None:
+    def loiter_centres(self) -> FloatArray | None:
+        """Where arrived aircraft loiter (ENU), or None: loiter where they are.
+
+        With a known loiter radius r, circles around the slots themselves would touch when
+        slots are closer than 2 r + margins (the paper's slots are 1.5 m apart, the tightest
+        circle 0.75 m): the slots are spread about the target by the smallest factor that
+        keeps the circles apart by twice the collision distance plus 0.2 m.
+        """
+        r = self.config.loiter_radius_m
+        if r is None:
+            return None
+        f = self.formation
+        goals = f.target[None, :] + np.asarray(f.eps)
+        n = goals.shape[0]
+        if n < 2:
+            return goals
+        d = np.hypot(*(goals[:, None, :] - goals[None, :, :]).transpose(2, 0, 1))
+        d_min = float(np.min(d[np.triu_indices(n, 1)]))
+        need = 2.0 * r + 2.0 * self.scenario.params.d_coll_u_m + 0.2
+        k = max(1.0, need / max(d_min, 1e-6))
+        return f.target[None, :] + k * np.asarray(f.eps)
+
+    async def _final_action(self, s: Slot) -> bool:
+        """An arrived aircraft: loiter (at its spread-out centre when known) or return."""
         try:
             if self.config.final_action == "return":
                 await s.proxy.return_home()
-            else:
+                return True
+            centres = self.loiter_centres()
+            if centres is None:
                 await s.proxy.loiter()
+                return True
+            c = centres[s.index]
+            lat, lon = self.frame.to_geodetic(c[0], c[1])
+            await s.proxy.loiter_at(
+                float(lat), float(lon), self.config.origin_alt_m + self.scenario.altitude_m
+            )
+            return True
         except LinkError as exc:
             log.error("%s: final action not confirmed: %s", s.cfg.id, exc)
+            return False
 
     def _absorb_events(self, out: Any) -> None:
         for ev in getattr(out, "events", ()) or ():
@@ -1047,6 +1083,16 @@ class FormationService:
 
         async def one(s: Slot) -> None:
             p = s.proxy
+            if s.phase is Phase.ARRIVED:
+                # already given its final action at its slot; confirm (or retry) that one
+                ok = False
+                if s.final_task is not None:
+                    with contextlib.suppress(asyncio.CancelledError):
+                        ok = await s.final_task
+                if not ok:
+                    ok = await self._final_action(s)
+                self._set_phase(s, Phase.HANDED_BACK if ok else Phase.LOST)
+                return
             try:
                 if self.config.final_action == "return":
                     await p.return_home()

@@ -143,6 +143,35 @@ class CommandSpec:
 
 
 @dataclass(frozen=True, slots=True)
+class IntCommandSpec:
+    """A COMMAND_INT that must be acknowledged (x, y: lat/lon in degE7; z: altitude, m)."""
+
+    frame: int
+    command: int
+    params: tuple[float, float, float, float]
+    x: int
+    y: int
+    z: float
+    name: str
+
+
+def reposition_command(lat_deg: float, lon_deg: float, alt_amsl_m: float) -> IntCommandSpec:
+    """MAV_CMD_DO_REPOSITION as COMMAND_INT (lat/lon to 1e-7 deg, ~1 cm; COMMAND_LONG's
+    float32 would round them to about half a metre): loiter at the point, mode change
+    allowed (param2 bit 0, MAV_DO_REPOSITION_FLAGS_CHANGE_MODE), default speed and radius.
+    PX4 enters AUTO.LOITER there; ArduPlane loiters there in GUIDED."""
+    return IntCommandSpec(
+        mavlink.MAV_FRAME_GLOBAL,
+        mavlink.MAV_CMD_DO_REPOSITION,
+        (-1.0, float(mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE), 0.0, math.nan),
+        round(lat_deg * 1e7),
+        round(lon_deg * 1e7),
+        float(alt_amsl_m),
+        "DO_REPOSITION",
+    )
+
+
+@dataclass(frozen=True, slots=True)
 class Where:
     """Where the aircraft is now, as far as a setpoint builder needs (decoded, SI)."""
 

@@ -24,9 +24,11 @@ from guidance.mavlink.autopilots import (
     Adapter,
     AutopilotKind,
     CommandSpec,
+    IntCommandSpec,
     Where,
     detect_autopilot,
     make_adapter,
+    reposition_command,
 )
 from guidance.mavlink.errors import LinkError, LinkTimeout
 
@@ -50,6 +52,18 @@ class LinkLike(Protocol):
         target_component: int,
         command: int,
         params: tuple[float, float, float, float, float, float, float],
+        *,
+        timeout_s: float,
+        retries: int,
+    ) -> int: ...
+
+    async def command_int(
+        self,
+        target_system: int,
+        target_component: int,
+        frame: int,
+        command: int,
+        params: tuple[float, float, float, float, int, int, float],
         *,
         timeout_s: float,
         retries: int,
@@ -480,6 +494,24 @@ class VehicleProxy:
             timeout_s=self.command_timeout_s,
             retries=self.command_retries,
         )
+
+    async def command_int(self, spec: IntCommandSpec) -> int:
+        """Send an acknowledged COMMAND_INT (positions to 1e-7 deg)."""
+        p1, p2, p3, p4 = spec.params
+        return await self.link.command_int(
+            self.system_id,
+            self.component_id,
+            spec.frame,
+            spec.command,
+            (p1, p2, p3, p4, spec.x, spec.y, spec.z),
+            timeout_s=self.command_timeout_s,
+            retries=self.command_retries,
+        )
+
+    async def loiter_at(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> None:
+        """Loiter around a point (DO_REPOSITION); the autopilot's default radius."""
+        self._require_adapter()
+        await self.command_int(reposition_command(lat_deg, lon_deg, alt_amsl_m))
 
     async def arm(self) -> None:
         from guidance.mavlink.autopilots import arm_command
