@@ -183,3 +183,11 @@ def test_a_new_subcommand_is_one_more_command_record(capsys: pytest.CaptureFixtu
     # the existing commands keep working beside it
     assert main(["validate", str(S1)], commands=(*COMMANDS, fly)) == EXIT_OK
     capsys.readouterr()
+
+
+@pytest.mark.parametrize(
+    "mission", sorted((REPO / "missions").glob("*.yaml")), ids=lambda p: p.stem
+)
+def test_every_shipped_mission_validates(mission: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["validate", str(mission)]) == EXIT_OK
+    assert "`guidance simulate` can fly it" in capsys.readouterr().out
