@@ -252,7 +252,21 @@ COMMANDS: tuple[Command, ...] = (
         _run_simulate,
     ),
     Command("validate", "check a mission file and print a summary", _add_validate, _run_validate),
+    Command(
+        "fly",
+        "fly a mission over MAVLink (--sim: against the bundled simulator started in-process) "
+        "and write the same records as simulate plus a .tlog per aircraft",
+        lambda p: _fly_module().add_arguments(p),
+        lambda args: _fly_module().run(args),
+    ),
 )
+
+
+def _fly_module() -> Any:
+    """guidance.fly, imported on use (owned by the service; keeps other commands light)."""
+    import guidance.fly
+
+    return guidance.fly
 
 
 def _version() -> str:

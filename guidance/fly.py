@@ -22,13 +22,13 @@ import sys
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from guidance.errors import GuidanceError
-from guidance.events import FleetObserver, OperatorCommand
-from guidance.mavlink.autopilots import AutopilotKind
-from guidance.mavlink.urls import ConnectionUrl
-from guidance.service import FlightResult, FormationService, ServiceConfig
+
+if TYPE_CHECKING:  # the heavy modules load only when a flight is run (fast `--help`)
+    from guidance.events import FleetObserver, OperatorCommand
+    from guidance.service import FlightResult, FormationService, ServiceConfig
 
 log = logging.getLogger(__name__)
 
@@ -86,6 +86,9 @@ def config_for_sim(
 
     adopt_sim_flavour: the service expects the autopilot the simulator runs (True), or the
     one the mission names (False: a mismatch is then detected from the heartbeat)."""
+    from guidance.mavlink.autopilots import AutopilotKind
+    from guidance.mavlink.urls import ConnectionUrl
+    from guidance.service import ServiceConfig
     from guidance.simulate import airframe_limits
 
     cfg = ServiceConfig.from_mission(mission)
@@ -181,6 +184,7 @@ async def fly(
 ) -> FlyOutcome:
     """Fly one mission (see the module docstring); raises GuidanceError subclasses on bad input."""
     from guidance.mission import load_mission
+    from guidance.service import FlightResult, FormationService, ServiceConfig
 
     mission = load_mission(mission_path)
     if out_dir is not None:
@@ -286,19 +290,12 @@ def summary(outcome: FlyOutcome) -> str:
     )
     m = outcome.metrics
     if m is not None:
-        keys = (
-            "all_arrived",
-            "arrival_time_max_s",
-            "collisions",
-            "min_clearance_m",
-            "min_separation_m",
-            "formation_error_max_m",
-        )
-        parts = [
-            f"{k} {m[k]:.3f}" if isinstance(m.get(k), float) else f"{k} {m.get(k)}"
-            for k in keys
-            if k in m
-        ]
+
+        def fmt(v: Any) -> str:
+            return f"{v:.3f}" if isinstance(v, float) else str(v)
+
+        keys = ("reached", "time_to_target_s", "collisions", "min_clearance_m", "min_separation_m")
+        parts = [f"{k} {fmt(m.get(k))}" for k in keys if k in m]
         lines.append("metrics: " + ", ".join(parts))
     if outcome.out_dir is not None:
         lines.append(f"records in {outcome.out_dir}/: " + ", ".join(p.name for p in outcome.files))
@@ -306,12 +303,18 @@ def summary(outcome: FlyOutcome) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry (`python -m guidance.fly`); `guidance fly` calls `run_from_args`."""
+    """Stand-alone entry (`python -m guidance.fly`); `guidance fly` calls `run`."""
     import argparse
 
     parser = argparse.ArgumentParser(prog="guidance fly")
     add_arguments(parser)
-    return run_from_args(parser.parse_args(argv))
+    try:
+        return run(parser.parse_args(argv))
+    except GuidanceError as exc:
+        print(f"guidance fly: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
 
 
 def add_arguments(parser: Any) -> None:
@@ -331,31 +334,27 @@ def add_arguments(parser: Any) -> None:
     )
 
 
-def run_from_args(args: Any) -> int:
-    """Exit status: 0 flown, 1 flight ended without every aircraft arriving, 2 bad input."""
+def run(args: Any) -> int:
+    """Exit status: 0 every aircraft arrived, 1 the flight ended otherwise (a signal, a
+    timeout, a lost leader, a collision); GuidanceError (exit 2 in the CLI) on bad input."""
     install_uvloop()
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        outcome = asyncio.run(
-            fly(
-                args.mission,
-                sim=args.sim,
-                out_dir=args.out,
-                speed=args.speed,
-                mqtt_url=args.mqtt,
-                flavour=args.flavour,
-                live=not args.no_live and sys.stderr.isatty(),
-                connect_timeout_s=args.connect_timeout,
-            )
+    outcome = asyncio.run(
+        fly(
+            args.mission,
+            sim=args.sim,
+            out_dir=args.out,
+            speed=args.speed,
+            mqtt_url=args.mqtt,
+            flavour=args.flavour,
+            live=not args.no_live and sys.stderr.isatty(),
+            connect_timeout_s=args.connect_timeout,
         )
-    except GuidanceError as exc:
-        print(f"guidance fly: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        return 130
+    )
     print(summary(outcome))
-    reached = outcome.result.reason == "arrived"
-    return 0 if reached else 1
+    m = outcome.metrics or {}
+    ok = outcome.result.reason == "arrived" and not m.get("collisions")
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":
