@@ -22,8 +22,9 @@ Implements /tmp/team/LINK_API.md. Refinements of that contract (same shape):
   `wait_message(system_id, msg_type, timeout_s, predicate=None)`; `remove_handler`;
   `measure_timesync(system_id, timeout_s) -> TimesyncSample`; `request_message_interval`
   (awaits the ack); `connected`, `local_address`, `systems()`; `LinkStats.systems[sysid]`
-  (last seen / last heartbeat, monotonic s; message count; the peers it came from, so two
-  aircraft with one system id show up as two peers and a warning is logged).
+  (last seen / last heartbeat, monotonic s; message count; the peers it came from with
+  when, `active_peers(window_s)`: two aircraft with one system id show up as two active
+  peers, and a warning is logged).
 - The codec is pymavlink's `ardupilotmega` MAVLink 2 dialect (a superset of `common`, so
   ArduPilot's commands and messages decode); messages built from `common` pack the same.
 - Messages with our own (system, component) ids (a router echoing us) are dropped.
@@ -74,6 +75,7 @@ _Waiter = tuple[int | None, str, Callable[[Message], bool], "asyncio.Future[Mess
 MAV_RESULT_ACCEPTED = mavlink2.MAV_RESULT_ACCEPTED
 MAV_RESULT_IN_PROGRESS = mavlink2.MAV_RESULT_IN_PROGRESS
 _MANY_PEERS = ("udpin", "tcpin")
+_DUPLICATE_WINDOW_S = 3.0  # a system id heard from two peers within this: warn
 
 
 @dataclass(slots=True)
@@ -84,7 +86,14 @@ class SystemStats:
     last_heartbeat_s: float = 0.0  # time.monotonic() of the last HEARTBEAT
     messages: int = 0
     heartbeats: int = 0
-    peers: set[Peer] = field(default_factory=set)
+    # peer -> time.monotonic() when this system was last heard from it
+    peers: dict[Peer, float] = field(default_factory=dict)
+
+    def active_peers(self, window_s: float, now_s: float | None = None) -> list[Peer]:
+        """Peers this system id was heard from within `window_s`: more than one at once
+        means two aircraft share the id (or one is heard over two routes)."""
+        now = time.monotonic() if now_s is None else now_s
+        return [p for p, t in self.peers.items() if now - t <= window_s]
 
 
 @dataclass(slots=True)
@@ -278,6 +287,8 @@ class MavlinkLink:
         for sid, p in list(self._system_peer.items()):
             if p == peer:
                 del self._system_peer[sid]
+        for st in self.stats.systems.values():
+            st.peers.pop(peer, None)
 
     def _on_message(self, msg: Message, peer: Peer) -> None:
         sid: int = msg.get_srcSystem()
@@ -289,17 +300,21 @@ class MavlinkLink:
         st = self.stats.systems.get(sid)
         if st is None:
             st = self.stats.systems[sid] = SystemStats()
+        now = time.monotonic()
         if peer not in st.peers:
-            st.peers.add(peer)
-            if len(st.peers) > 1:
+            others = st.active_peers(_DUPLICATE_WINDOW_S, now)
+            if others:
                 log.warning(
-                    "%s: system id %d heard from %d different peers: %s",
-                    self.url,
+                    "%s: system id %d heard from %s and from %s within %g s: two aircraft "
+                    "with one system id?",
+                    self.url.display,
                     sid,
-                    len(st.peers),
-                    sorted(map(str, st.peers)),
+                    peer,
+                    ", ".join(map(str, others)),
+                    _DUPLICATE_WINDOW_S,
                 )
-        st.last_seen_s = time.monotonic()
+        st.peers[peer] = now
+        st.last_seen_s = now
         st.messages += 1
         self._system_peer[sid] = peer
         mtype: str = msg.get_type()

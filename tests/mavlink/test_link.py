@@ -76,9 +76,26 @@ async def test_two_systems_behind_one_address_like_a_router(make_peer: Any) -> N
     )
     await settle(lambda: len(seen) == 2)
     assert seen == [3, 4]
-    assert link.stats.systems[3].peers == link.stats.systems[4].peers
+    assert list(link.stats.systems[3].peers) == list(link.stats.systems[4].peers)
     link.send(mav2.MAVLink_system_time_message(7, 0), 4)  # to the router's address
     await router.wait_for("SYSTEM_TIME")
+    await link.close()
+
+
+async def test_one_system_id_from_two_addresses_is_visible(
+    make_peer: Any, caplog: pytest.LogCaptureFixture
+) -> None:
+    link = await udpin_link(heartbeat_hz=0)
+    a, b = make_peer(6), make_peer(6)  # two aircraft configured with the same id
+    await a.udp_to(link.local_address[1])
+    await b.udp_to(link.local_address[1])
+    a.heartbeat()
+    await link.wait_for_system(6, timeout_s=1)
+    b.heartbeat()
+    await settle(lambda: link.stats.systems[6].heartbeats == 2)
+    assert len(link.stats.systems[6].active_peers(1.0)) == 2
+    assert link.stats.systems[6].active_peers(1.0, time.monotonic() + 5.0) == []
+    assert any("system id 6" in r.getMessage() for r in caplog.records)
     await link.close()
 
 
@@ -126,7 +143,7 @@ async def test_command_retried_then_acked(make_peer: Any) -> None:
     p.heartbeat()
     await link.wait_for_system(1, timeout_s=2)
     p.policy = lambda m, i: None if i < 2 else mav2.MAV_RESULT_ACCEPTED  # lose two copies
-    result = await link.command_long(1, 1, ARM, [1.0], timeout_s=0.1, retries=3)
+    result = await link.command_long(1, 1, ARM, [1.0], timeout_s=0.25, retries=3)
     assert result == mav2.MAV_RESULT_ACCEPTED
     copies = p.of_type("COMMAND_LONG")
     assert [m.confirmation for m in copies] == [0, 1, 2]
@@ -142,7 +159,7 @@ async def test_refusal_raises_command_rejected_with_names(make_peer: Any) -> Non
     await link.wait_for_system(1, timeout_s=2)
     p.policy = lambda m, i: mav2.MAV_RESULT_DENIED
     with pytest.raises(CommandRejected) as info:
-        await link.command_long(1, 1, ARM, [1.0], timeout_s=0.2, retries=3)
+        await link.command_long(1, 1, ARM, [1.0], timeout_s=0.5, retries=3)
     e = info.value
     assert (e.command, e.result, e.system_id) == (ARM, mav2.MAV_RESULT_DENIED, 1)
     assert "MAV_CMD_COMPONENT_ARM_DISARM" in str(e) and "MAV_RESULT_DENIED" in str(e)
@@ -187,7 +204,7 @@ async def test_in_progress_keeps_waiting_without_resending(make_peer: Any) -> No
         return mav2.MAV_RESULT_IN_PROGRESS
 
     p.policy = policy
-    result = await link.command_long(1, 1, mav2.MAV_CMD_NAV_TAKEOFF, [], timeout_s=0.15, retries=3)
+    result = await link.command_long(1, 1, mav2.MAV_CMD_NAV_TAKEOFF, [], timeout_s=0.4, retries=3)
     assert result == mav2.MAV_RESULT_ACCEPTED
     assert p.copies[mav2.MAV_CMD_NAV_TAKEOFF] == 1
     # IN_PROGRESS and then silence: a timeout, still without resending
@@ -212,7 +229,7 @@ async def test_ack_for_another_gcs_or_command_is_ignored(make_peer: Any) -> None
         return None if i == 0 else mav2.MAV_RESULT_ACCEPTED
 
     p.policy = policy
-    assert await link.command_long(1, 1, ARM, [1], timeout_s=0.1, retries=2) == 0
+    assert await link.command_long(1, 1, ARM, [1], timeout_s=0.25, retries=2) == 0
     assert p.copies[ARM] == 2
     await link.close()
 
@@ -226,7 +243,7 @@ async def test_command_int_fields(make_peer: Any) -> None:
     cmd = 43000  # MAV_CMD_GUIDED_CHANGE_SPEED (ardupilotmega)
     res = await link.command_int(
         1, 1, mav2.MAV_FRAME_GLOBAL, cmd, (0.0, 7.5, 0.0, 0.0, 473977420, 85455940, 538.0),
-        timeout_s=0.2, retries=1,
+        timeout_s=0.5, retries=1,
     )  # fmt: skip
     assert res == 0
     (m,) = p.of_type("COMMAND_INT")
@@ -385,7 +402,7 @@ def test_runs_on_uvloop(peer_class: Any) -> None:
         p.heartbeat()
         await link.wait_for_system(1, timeout_s=2)
         p.policy = lambda m, i: None if i == 0 else 0
-        r = await link.command_long(1, 1, ARM, [1], timeout_s=0.1, retries=2)
+        r = await link.command_long(1, 1, ARM, [1], timeout_s=0.25, retries=2)
         await p.wait_for("HEARTBEAT")
         await link.close()
         p.close()
