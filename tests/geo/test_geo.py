@@ -164,10 +164,9 @@ def test_e7_round_trip_within_half_unit(deg: float) -> None:
     assert abs(geo.e7_to_deg(e7) - deg) <= 0.5e-7 + 1e-15
 
 
-@given(st.integers(-(2**31), 2**31 - 1))
+@given(st.integers(-1_800_000_000, 1_800_000_000))
 def test_e7_integers_are_exact(e7: int) -> None:
-    if abs(e7) <= 1_800_000_000:
-        assert geo.deg_to_e7(geo.e7_to_deg(e7)) == e7
+    assert geo.deg_to_e7(geo.e7_to_deg(e7)) == e7
 
 
 def test_scaled_integer_helpers() -> None:

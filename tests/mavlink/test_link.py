@@ -275,6 +275,23 @@ async def test_concurrent_commands_to_two_systems(make_peer: Any) -> None:
     await link.close()
 
 
+async def test_same_command_twice_at_once_is_serialised(make_peer: Any) -> None:
+    link = await udpin_link(heartbeat_hz=0)
+    p = make_peer(1)
+    await p.udp_to(link.local_address[1])
+    p.heartbeat()
+    await link.wait_for_system(1, timeout_s=2)
+    # ACKs carry no request id: two ARMs in flight could not be told apart, so the second
+    # goes out only once the first is answered
+    r = await asyncio.gather(
+        link.command_long(1, 1, ARM, [1], timeout_s=0.5, retries=0),
+        link.command_long(1, 1, ARM, [0], timeout_s=0.5, retries=0),
+    )
+    assert r == [0, 0]
+    assert [m.param1 for m in p.of_type("COMMAND_LONG")] == [1.0, 0.0]
+    await link.close()
+
+
 async def test_set_message_interval(make_peer: Any) -> None:
     link = await udpin_link(heartbeat_hz=0)
     p = make_peer(1)
