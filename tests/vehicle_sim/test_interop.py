@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import asyncio
+import subprocess
+import sys
 import time
+from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 from pymavlink import mavutil
@@ -82,3 +86,57 @@ async def test_mavsdk_discovers_arms_and_flies_px4_offboard() -> None:
             assert tr.modes[0] == "OFFBOARD"
             assert abs(tr.heading_deg[0] - 90.0) < 15.0
             await off.stop()
+
+
+@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
+def test_mavproxy_connects_arms_and_changes_mode(flavour: str, tmp_path: Path) -> None:
+    port = free_udp_port()
+    sim = SimServer.from_count(1, flavour, port, speed=2.0)  # type: ignore[arg-type]
+    h = sim.run_in_thread()
+    mavproxy = Path(sys.executable).parent / "mavproxy.py"
+    p = subprocess.Popen(
+        [
+            str(mavproxy),
+            f"--master=udpin:127.0.0.1:{port}",
+            "--source-system=255",
+            "--default-modules=arm,mode,cmdlong",
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert p.stdin is not None
+
+    def do(cmd: str, until: Callable[[], bool], timeout: float = 8.0) -> bool:
+        assert p.stdin is not None
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            p.stdin.write(cmd + "\n")
+            p.stdin.flush()
+            t_next = time.monotonic() + 1.0
+            while time.monotonic() < t_next:
+                if until():
+                    return True
+                time.sleep(0.05)
+        return False
+
+    try:
+        assert do("disarm force", lambda: not h.call(lambda: sim.truth().armed[0]))
+        assert do("arm throttle", lambda: h.call(lambda: sim.truth().armed[0]))
+        # MAVProxy's `mode NAME` is broken for PX4 (it passes pymavlink's px4_map tuple as a
+        # float: "required argument is not a float"), so for PX4 send DO_SET_MODE with its
+        # cmdlong module: base mode CUSTOM, main mode AUTO (4), sub mode RTL (5)
+        cmd = "mode RTL" if flavour == "ardupilot" else "long DO_SET_MODE 1 4 5"
+        assert do(cmd, lambda: h.call(lambda: sim.truth().modes[0]) == "RTL")
+    finally:
+        p.stdin.write("exit\n")
+        p.stdin.flush()
+        try:
+            out, _ = p.communicate(timeout=5)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            out, _ = p.communicate()
+        h.stop()
+    assert "COMPONENT_ARM_DISARM: ACCEPTED" in out  # MAVProxy decoded our acks
