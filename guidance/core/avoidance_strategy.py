@@ -8,7 +8,7 @@ passages, sub-goals, latched side). Vectorised over candidate rows; no loop over
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -185,6 +185,8 @@ class Candidates:
     subgoal: FloatArray  # (C, 2)
     admissible: BoolArray
     width: FloatArray  # |S_k|
+    # obstacles bounding a gap passage (a, b), -1 for open sectors; (C, 2)
+    bounds: IntArray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.intp))
 
 
 def _linear_sectors(
@@ -290,6 +292,7 @@ def candidates(
     p = width / TWO_PI
     subgoal = np.zeros((c_n, 2))
     admissible = np.ones(c_n, dtype=bool)
+    bounds = np.full((c_n, 2), -1, dtype=np.intp)
     qa = q[air]
     is_gap = kind == KIND_GAP
     if np.any(is_gap):
@@ -299,6 +302,8 @@ def candidates(
         ok, gap = gap_admissible(qa[g], oa, ob, centre, d_lim, r_min_m, l_b_m)
         ok &= oa != ob
         admissible[g] = ok
+        bounds[g, 0] = oa
+        bounds[g, 1] = ob
         dist_m = np.clip(_norm(gap.mid - qa[g]), 0.0, dr_max_m)
         p[g] = width[g] / TWO_PI * np.exp(-delta * (dr_max_m - dist_m))
         subgoal[g] = gap.mid + subgoal_margin_m * gap.normal
@@ -320,7 +325,7 @@ def candidates(
         p[op] = width[op] / TWO_PI * np.exp(-delta * (dr_max_m - np.clip(z_e, 0.0, dr_max_m)))
         direction[op] = phi
         subgoal[op] = qa[op] + ell[:, None] * np.stack((np.cos(phi), np.sin(phi)), axis=1)
-    return Candidates(air, kind, direction, p, subgoal, admissible, width)
+    return Candidates(air, kind, direction, p, subgoal, admissible, width, bounds)
 
 
 def select(

@@ -502,20 +502,40 @@ class GuidanceLaw:
         episode = np.zeros(n, dtype=bool)
         side = np.zeros(n, dtype=np.intp)
         subgoal = np.full((n, 2), np.nan)
+        gap_bounds = np.full((n, 2), -1, dtype=np.intp)
         f_dis = np.ones(n)
         if ltm_apf:
-            blocked = avs.look_ahead_blocked(q, goals, pairs, centre, r_av, prm.dr_max_m)
+            # Extension: aircraft that have arrived (D22: frozen, loitering at their slot)
+            # are static for the others, so E1 avoids them like obstacles of radius d_coll
+            # (the paper's Gamma_o counts neighbours as obstacles); a late aircraft would
+            # otherwise fly into a frozen one that sits on its straight line to its slot.
+            e_pairs, e_centre, e_dlim, e_rav = pairs, centre, d_lim, r_av
+            frozen = np.flatnonzero(arrived & act)
+            if frozen.size and ci.size:
+                f_r = np.full(frozen.size, prm.d_coll_u_m)
+                e_centre = np.concatenate((centre, q[frozen]))
+                e_dlim = np.concatenate((d_lim, f_r + prm.m_s_m))
+                e_rav = e_dlim + prm.m_a_m
+                fp = near_pairs(q[ci], q[frozen], prm.dr_max_m)
+                e_pairs = Pairs(
+                    np.concatenate((pairs.i, ci[fp.i])),
+                    np.concatenate((pairs.o, fp.o + centre.shape[0])),
+                    np.concatenate((pairs.d, fp.d)),
+                    np.concatenate((pairs.z, fp.z)),
+                )
+            blocked = avs.look_ahead_blocked(q, goals, e_pairs, e_centre, e_rav, prm.dr_max_m)
             episode = ctrl & (blocked | (mode == esc.MODE_LM))
             side = np.where(episode & state.episode, state.side, 0).astype(np.intp)
             if np.any(episode):
                 psi_ref = np.arctan2(to_goal[:, 1], to_goal[:, 0])
                 chosen, chosen_side, cand = self._choose(
-                    q, psi, psi_ref, episode, side, pairs, centre, d_lim, r_av
+                    q, psi, psi_ref, episode, side, e_pairs, e_centre, e_dlim, e_rav
                 )
                 has = chosen >= 0
                 if np.any(has):
                     hi = np.flatnonzero(has)
                     subgoal[hi] = cand.subgoal[chosen[hi]]
+                    gap_bounds[hi] = cand.bounds[chosen[hi]]
                     side[hi] = np.where(side[hi] == 0, chosen_side[hi], side[hi])
                     q_nav[hi] = subgoal[hi]
                     if self.plant == Plant.FW:
@@ -550,6 +570,17 @@ class GuidanceLaw:
                         k = np.flatnonzero(nr)
                         eg = to_goal[pi[k]] / np.maximum(dist_goal[pi[k]], 1e-9)[:, None]
                         force[k] = esc.nr_projection(force[k], eg)
+            # E1 extension (departure from the spec): through a passage that Algorithm 2
+            # admitted, the walls' repulsion keeps its lateral part but loses the part that
+            # points back, away from the sub-goal (as E3 does toward the goal); otherwise the
+            # two walls' summed push-back makes a local minimum at the mouth of every gap
+            # (seen in random fields: a UAV circling in front of a 1.5 m gap).
+            through = (pairs.o == gap_bounds[pi, 0]) | (pairs.o == gap_bounds[pi, 1])
+            if np.any(through):
+                k = np.flatnonzero(through)
+                to_s = subgoal[pi[k]] - q[pi[k]]
+                es = to_s / np.maximum(np.sqrt(np.sum(to_s * to_s, axis=1)), 1e-9)[:, None]
+                force[k] = esc.nr_projection(force[k], es)
             h = bump(pairs.z, dl, prm.rho0_m)
             rel = p[pi] - p_nav[pi]
             radial = np.sum(nhat * rel, axis=1)
@@ -695,6 +726,7 @@ class GuidanceLaw:
                 np.concatenate((cand.subgoal, back.subgoal)),
                 np.concatenate((cand.admissible, back.admissible)),
                 np.concatenate((cand.width, back.width)),
+                np.concatenate((cand.bounds, back.bounds)),
             )
             use = retry & (ch2 >= 0)
             chosen = np.where(use, ch2 + off, chosen)
