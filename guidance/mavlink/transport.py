@@ -51,6 +51,11 @@ _UNKNOWN = mavlink2.MAVLINK_MSG_ID_UNKNOWN
 _SIGNED_FLAG = mavlink2.MAVLINK_IFLAG_SIGNED
 _V2_MARKER = mavlink2.PROTOCOL_MARKER_V2
 _READ_CHUNK = 65536
+MAX_PEERS = 1024  # decoders (and udpin reply addresses) kept per transport
+# udpin broadcasts (heartbeats) go to addresses heard from within this; a vehicle that
+# restarted on a new port stops getting the old one's share
+PEER_EXPIRY_S = 60.0
+RCVBUF_BYTES = 4 * 1024 * 1024
 
 
 @dataclass(slots=True)
@@ -187,15 +192,21 @@ class MavTransport:
         self.on_peer_lost: Callable[[Peer], None] | None = None
 
     # -- receive ------------------------------------------------------------------------
-    def _receive(self, data: bytes, peer: Peer) -> None:
+    def _receive(self, data: bytes, peer: Peer) -> int:
+        """Decode a chunk from `peer`, hand each message to the sink; return how many."""
         dec = self._decoders.get(peer)
         if dec is None:
+            if len(self._decoders) >= MAX_PEERS:
+                # a flood of source addresses must not grow memory without bound
+                self._decoders.pop(next(iter(self._decoders)))
             dec = self._decoders[peer] = self.codec.decoder(self.counters)
-        for m in dec.feed(data, datagram=self.datagram):
+        msgs = dec.feed(data, datagram=self.datagram)
+        for m in msgs:
             try:
                 self._sink(m, peer)
             except Exception:  # a consumer's bug must not stop the receive path
                 log.exception("%s: message sink raised", self.url)
+        return len(msgs)
 
     def _forget(self, peer: Peer) -> None:
         self._decoders.pop(peer, None)
@@ -264,6 +275,22 @@ class _DatagramProtocol(asyncio.DatagramProtocol):
         log.debug("%s: %r", self.owner.url, exc)
 
 
+async def _resolve(
+    loop: asyncio.AbstractEventLoop, host: str, port: int
+) -> tuple[int, tuple[Any, ...]]:
+    """(family, sockaddr); a name resolves to IPv4 where it has an IPv4 address, as mavutil
+    does (so `localhost` means 127.0.0.1 whatever the resolver's order)."""
+    if ":" not in host:
+        with contextlib.suppress(OSError):
+            infos = await loop.getaddrinfo(
+                host, port, family=socket.AF_INET, type=socket.SOCK_DGRAM
+            )
+            if infos:
+                return infos[0][0], infos[0][4]
+    infos = await loop.getaddrinfo(host, port, type=socket.SOCK_DGRAM)
+    return infos[0][0], infos[0][4]
+
+
 class DatagramTransport(MavTransport):
     """udpin: bind, reply to whoever talked (per address); udpout: send to a fixed address."""
 
@@ -274,40 +301,52 @@ class DatagramTransport(MavTransport):
         self._transport: asyncio.DatagramTransport | None = None
         self._protocol: _DatagramProtocol | None = None
         self._remote: tuple[str, int] | None = None
-        self._heard: dict[Peer, None] = {}  # insertion-ordered set of addresses heard
+        self._heard: dict[Peer, float] = {}  # address -> monotonic time of its last valid msg
 
     async def start(self) -> None:
         loop = asyncio.get_running_loop()
         host, port = self.url.host or "0.0.0.0", self.url.port or 0
+        sock: socket.socket | None = None
         try:
+            family, sockaddr = await _resolve(loop, host, port)
+            sock = socket.socket(family, socket.SOCK_DGRAM)
+            # Many aircraft on one port burst together; the default buffer (~200 kB) drops
+            # datagrams first. Best effort: the kernel caps it at net.core.rmem_max.
+            with contextlib.suppress(OSError):
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
             if self.url.scheme == "udpin":
-                family = socket.AF_INET6 if ":" in host else socket.AF_INET
-                transport, proto = await loop.create_datagram_endpoint(
-                    lambda: _DatagramProtocol(self), local_addr=(host, port), family=family
-                )
+                sock.bind(sockaddr[:2] if family == socket.AF_INET else sockaddr)
             else:
-                infos = await loop.getaddrinfo(host, port, type=socket.SOCK_DGRAM)
-                family, _, _, _, sockaddr = infos[0]
                 self._remote = (str(sockaddr[0]), int(sockaddr[1]))
-                any_host = "::" if family == socket.AF_INET6 else "0.0.0.0"
-                transport, proto = await loop.create_datagram_endpoint(
-                    lambda: _DatagramProtocol(self), local_addr=(any_host, 0), family=family
-                )
+                sock.bind(("::", 0) if family == socket.AF_INET6 else ("0.0.0.0", 0))
+            sock.setblocking(False)
+            transport, proto = await loop.create_datagram_endpoint(
+                lambda: _DatagramProtocol(self), sock=sock
+            )
         except OSError as e:
+            if sock is not None:
+                sock.close()
             raise LinkError(f"{self.url.display}: cannot open: {e}") from None
         self._transport = transport
         self._protocol = proto
 
-    def _receive(self, data: bytes, peer: Peer) -> None:
-        if peer not in self._heard:
-            self._heard[peer] = None
-        super()._receive(data, peer)
+    def _receive(self, data: bytes, peer: Peer) -> int:
+        n = super()._receive(data, peer)
+        if n and self._remote is None:
+            # only an address that sent a valid (and, if required, signed) message becomes a
+            # reply address: garbage or impostors from elsewhere get nothing back
+            self._heard.pop(peer, None)
+            self._heard[peer] = time.monotonic()
+            if len(self._heard) > MAX_PEERS:
+                self._heard.pop(next(iter(self._heard)))
+        return n
 
     @property
     def peers(self) -> list[Peer]:
         if self._remote is not None:
             return [self._remote]
-        return list(self._heard)
+        cutoff = time.monotonic() - PEER_EXPIRY_S
+        return [p for p, t in self._heard.items() if t >= cutoff]
 
     def _write(self, frame: bytes, peer: Peer) -> None:
         if self._transport is None:

@@ -379,6 +379,19 @@ async def test_udpout_to_a_closed_port_does_not_break_the_link() -> None:
         assert link.stats.tx_messages >= 3
 
 
+async def test_ipv6_and_host_names(make_peer: Any) -> None:
+    async with MavlinkLink.open("udpin://[::1]:0", heartbeat_hz=50) as link:
+        p = make_peer(1)
+        await p.udp_to(link.local_address[1], host="::1")
+        p.heartbeat()
+        assert await link.wait_for_system(1, timeout_s=2) == 1
+        await p.wait_for("HEARTBEAT")
+    sim = make_peer(2)
+    port = await sim.udp_listen()
+    async with MavlinkLink.open(f"udpout:localhost:{port}", heartbeat_hz=50):
+        await sim.wait_for("HEARTBEAT")
+
+
 async def test_reopen_after_close(make_peer: Any) -> None:
     link = MavlinkLink.open("udpin://127.0.0.1:0", heartbeat_hz=0)
     async with link:

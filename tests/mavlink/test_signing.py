@@ -107,6 +107,11 @@ async def test_signed_link_talks_to_signed_peer_and_rejects_others(make_peer: An
         await settle(lambda: link.stats.signature_failures == 1)
         assert [m.get_srcSystem() for m in got] == [1, 1]  # heartbeat + ack only
         assert 66 not in link.systems()
+        # impostors do not become reply addresses: our 50 Hz heartbeats go to the good peer
+        n_good = len(good.of_type("HEARTBEAT"))
+        await asyncio.sleep(0.1)
+        assert len(good.of_type("HEARTBEAT")) > n_good
+        assert unsigned.received == [] and wrong.received == []
 
 
 async def test_a_replayed_signed_frame_is_rejected_from_any_address(make_peer: Any) -> None:
@@ -166,8 +171,11 @@ def test_signed_link_against_mavutil_peer(mavutil2: Any) -> None:
                     f"udpout:127.0.0.1:{port}", source_system=8, source_component=1
                 )
                 m.setup_signing(KEY, sign_outgoing=True, link_id=0)
+                next_hb = 0.0
                 while not stop.is_set():
-                    m.mav.heartbeat_send(1, 3, 0, 0, 4)
+                    if time.monotonic() >= next_hb:  # 10 Hz: a flood would fill the socket
+                        m.mav.heartbeat_send(1, 3, 0, 0, 4)
+                        next_hb = time.monotonic() + 0.1
                     msg = m.recv_match(type=["COMMAND_LONG", "HEARTBEAT"], timeout=0.05)
                     if msg is not None and msg.get_type() == "COMMAND_LONG":
                         seen_signed.append(msg.get_signed())

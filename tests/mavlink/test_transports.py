@@ -199,8 +199,11 @@ def test_mavutil_vehicle_heartbeat_and_ack_over_udp(mavutil2: Any) -> None:
                 m = mavutil2.mavlink_connection(
                     f"udpout:127.0.0.1:{port}", source_system=3, source_component=1
                 )
+                next_hb = 0.0
                 while not stop.is_set():
-                    m.mav.heartbeat_send(1, 3, 0, 0, 4)  # fixed wing, ArduPilot
+                    if time.monotonic() >= next_hb:  # 10 Hz: a flood would fill the socket
+                        m.mav.heartbeat_send(1, 3, 0, 0, 4)  # fixed wing, ArduPilot
+                        next_hb = time.monotonic() + 0.1
                     msg = m.recv_match(type=["COMMAND_LONG", "HEARTBEAT"], timeout=0.05)
                     if msg is None:
                         continue
