@@ -81,6 +81,7 @@ class AircraftSpec:
     system_id: int
     url: SimUrl
     flavour: Flavour
+    auto: bool = False  # the file said `autopilot: auto` (so --flavour may choose)
 
 
 @dataclass(frozen=True, slots=True)
@@ -274,7 +275,7 @@ def parse_sim_mission(
         flav: Flavour = flavour_for_auto if ap == "auto" else ap
         seen_ids.add(aid)
         seen_sys.add(sysid)
-        aircraft.append(AircraftSpec(aid, sysid, sim_url, flav))
+        aircraft.append(AircraftSpec(aid, sysid, sim_url, flav, auto=ap == "auto"))
 
     obstacles = r.obstacles(top.get("obstacles"), "obstacles")
     lm = r.mapping(top.get("limits"), "limits")

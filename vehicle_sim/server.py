@@ -255,14 +255,17 @@ class SimServer:
         flavour: Flavour | None = None,
         **kwargs: Any,
     ) -> SimServer:
-        """From a mission path or a parsed SimMission; `flavour` replaces `autopilot: auto`."""
+        """From a mission path or a parsed SimMission; `flavour` decides `autopilot: auto`."""
         if not isinstance(mission, SimMission):
             mission = load_sim_mission(mission, flavour or "px4")
         elif flavour is not None:
             from dataclasses import replace
 
             mission = replace(
-                mission, aircraft=tuple(replace(a, flavour=flavour) for a in mission.aircraft)
+                mission,
+                aircraft=tuple(
+                    replace(a, flavour=flavour) if a.auto else a for a in mission.aircraft
+                ),
             )
         return cls(mission, **kwargs)
 
@@ -363,6 +366,7 @@ class SimServer:
         min_period = float(np.min(self._default_period))
         tick = max(0.0005, min(self.dt, min_period) / self.speed)
         max_steps = max(1, int(0.2 / self.dt))  # at most 0.2 s of sim per tick, then slip
+        next_wake = loop.time()
         while not self._stop:
             target = (loop.time() - self._wall0) * self.speed
             n = int((target - self.state.t) / self.dt + 1e-9)
@@ -374,7 +378,13 @@ class SimServer:
                 self._physics_step()
             if n:
                 self._after_steps()
-            await asyncio.sleep(tick)
+            # absolute schedule: a late tick is followed by a shorter sleep, so the streams
+            # (at most one message per stream per tick) keep their rate under load
+            next_wake += tick
+            delay = next_wake - loop.time()
+            if delay < -0.05:
+                next_wake = loop.time()
+            await asyncio.sleep(max(delay, 0.0))
 
     def _physics_step(self) -> None:
         s = self.state

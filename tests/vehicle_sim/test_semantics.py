@@ -16,7 +16,13 @@ from vehicle_sim.autopilot import (
     MAV_RESULT_UNSUPPORTED,
 )
 
-POS_ONLY = 0b110111111000  # x, y, z used; velocity, acceleration, yaw ignored
+POS_ONLY = 0b110111111000
+
+
+async def until_sim(sim, t: float) -> None:  # type: ignore[no-untyped-def]
+    """Wait until the simulator's clock reaches t (robust to a loaded machine)."""
+    while sim.sim_time() < t:
+        await asyncio.sleep(0.002)  # x, y, z used; velocity, acceleration, yaw ignored
 
 
 async def stream_setpoints(
@@ -69,9 +75,10 @@ async def test_px4_offboard_loss_failsafe_fires_at_com_of_loss_t_not_before() ->
             )
         )
         await asyncio.sleep(0.002)
-        await asyncio.sleep(0.07)  # 0.7 s simulated < COM_OF_LOSS_T = 1.0 s
+        last = sim.autopilot("uav1").last_sp  # type: ignore[attr-defined]
+        await until_sim(sim, last + 0.9)  # < COM_OF_LOSS_T = 1.0 s
         assert sim.truth().modes[0] == "OFFBOARD"
-        await asyncio.sleep(0.08)
+        await until_sim(sim, last + 1.2)
         assert sim.truth().modes[0] == "RTL"
         fs = [e for e in sim.events if e.kind == "failsafe"]
         assert len(fs) == 1
@@ -138,9 +145,10 @@ async def test_ardupilot_gcs_failsafe_at_fs_long_timeout_not_before() -> None:
             await asyncio.sleep(0.05)
             gcs.send(c.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
         await asyncio.sleep(0.002)
-        await asyncio.sleep(0.15)  # 1.5 s simulated
+        last = sim.autopilot("uav1").last_gcs_hb  # type: ignore[attr-defined]
+        await until_sim(sim, last + 1.9)
         assert sim.truth().modes[0] == "GUIDED"
-        await asyncio.sleep(0.1)
+        await until_sim(sim, last + 2.2)
         assert sim.truth().modes[0] == "RTL"
         fs = [e for e in sim.events if e.kind == "failsafe"]
         assert 2.0 <= fs[0].t - sim.autopilot("uav1").last_gcs_hb <= 2.1  # type: ignore[attr-defined]
@@ -208,7 +216,7 @@ async def test_accelerated_rates_scale_with_speed() -> None:
         expected = 50.0 * (t1 - t0)  # 50 Hz simulated
         assert t1 - t0 > 8.5  # about 10 simulated seconds per wall second
         assert abs(n - expected) < 0.1 * expected
-        assert abs(n - 500) < 75
+        assert abs(n - 500) < 75  # 50 Hz x speed 10 per wall second
         hb = gcs.counts.get("HEARTBEAT", 0)
         assert abs(hb - (t1 - t0)) <= 2
 
@@ -245,8 +253,121 @@ async def test_latency_and_duplication_faults() -> None:
             m = gcs.queue.get_nowait()
             if m.get_type() == "GLOBAL_POSITION_INT":
                 seqs.append(m.time_boot_ms)
-        assert len(seqs) > 20 and len(seqs) == 2 * len(set(seqs))
+        counts = [seqs.count(t) for t in set(seqs)]
+        assert len(seqs) > 20 and max(counts) == 2
+        assert sum(k == 2 for k in counts) >= len(counts) - 2  # all but the window's edges
         sim.inject_fault("uav1", latency_s=1.0, direction="out")  # 1 s simulated = 0.1 s wall
+        await asyncio.sleep(0.02)  # let what was sent before the change arrive
         gcs.drain()
         m = await gcs.wait("GLOBAL_POSITION_INT")
         assert sim.sim_time() - m.time_boot_ms / 1000.0 >= 0.95
+
+
+async def test_px4_velocity_only_is_ignored_and_velocity_gives_the_path_direction() -> None:
+    async with sim_and_gcs("px4", speed=10.0) as (sim, gcs):
+        await stream_setpoints(gcs, 1.5, 10.0, 0.0, 0.0)
+        assert await gcs.command_long(c.MAV_CMD_DO_SET_MODE, 1, 6, 0) == MAV_RESULT_ACCEPTED
+        vel_only = 0b110111000111  # position ignored
+        for _ in range(20):
+            gcs.send(
+                c.MAVLink_set_position_target_local_ned_message(
+                    0, 1, 1, 1, vel_only, 0, 0, 0, 0.0, 5.0, 0, 0, 0, 0, 0, 0
+                )
+            )
+            await asyncio.sleep(0.005)
+        assert sim.autopilot("uav1").frozen  # type: ignore[attr-defined]  # not a setpoint
+        assert sim.truth().modes[0] == "OFFBOARD"  # but proof of life
+        # position + velocity: the line through (north 0, east 0) heading west (vy = -3)
+        pos_vel = 0b110111000000
+        for _ in range(60):
+            gcs.send(
+                c.MAVLink_set_position_target_local_ned_message(
+                    0, 1, 1, 1, pos_vel, 0.0, 0.0, -50.0, 0.0, -3.0, 0, 0, 0, 0, 0, 0
+                )
+            )
+            await asyncio.sleep(0.005)
+        tr = sim.truth()
+        assert abs(tr.heading_deg[0] - 270.0) < 15.0
+        assert abs(tr.v[0] - 2.5) < 0.05  # |v| is not a speed command: FW_AIRSPD_TRIM
+
+
+async def test_px4_global_int_setpoint_and_refusals() -> None:
+    async with sim_and_gcs("px4", speed=10.0) as (sim, gcs):
+        assert (
+            await gcs.command_long(c.MAV_CMD_DO_SET_MODE, 1, 3, 0)
+            == MAV_RESULT_TEMPORARILY_REJECTED
+        )
+        assert (
+            await gcs.command_long(c.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+            == MAV_RESULT_TEMPORARILY_REJECTED
+        )
+        # 0.0005 deg of longitude east of the origin, relative altitude 50 m
+        lat, lon = int(47.397742e7), int((8.545594 + 0.0005) * 1e7)
+        for _ in range(40):
+            gcs.send(
+                c.MAVLink_set_position_target_global_int_message(
+                    0,
+                    1,
+                    1,
+                    c.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                    POS_ONLY,
+                    lat,
+                    lon,
+                    50.0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                )
+            )
+            await asyncio.sleep(0.005)
+        assert await gcs.command_long(c.MAV_CMD_DO_SET_MODE, 1, 6, 0) == MAV_RESULT_ACCEPTED
+        for _ in range(30):
+            gcs.send(
+                c.MAVLink_set_position_target_global_int_message(
+                    0,
+                    1,
+                    1,
+                    c.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                    POS_ONLY,
+                    lat,
+                    lon,
+                    50.0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                )
+            )
+            await asyncio.sleep(0.005)
+        assert abs(sim.truth().heading_deg[0] - 90.0) < 15.0
+
+
+async def test_ardupilot_do_reposition_enters_guided_and_circles_the_point() -> None:
+    async with sim_and_gcs("ardupilot", speed=20.0) as (sim, gcs):
+        lat, lon = int((47.397742 + 0.0001) * 1e7), int(8.545594 * 1e7)  # about 11 m north
+        r = await gcs.command_int(
+            c.MAV_CMD_DO_REPOSITION,
+            -1,
+            1,
+            0,
+            0,
+            frame=c.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            x=lat,
+            y=lon,
+            z=50.0,
+        )
+        assert r == MAV_RESULT_ACCEPTED
+        await asyncio.sleep(1.5)  # 30 s simulated
+        tr = sim.truth()
+        assert tr.modes[0] == "GUIDED"
+        d = math.hypot(tr.q[0, 0] - 0.0, tr.q[0, 1] - 11.12)
+        assert 1.5 < d < 2.6  # on the 2 m WP_LOITER_RAD circle
