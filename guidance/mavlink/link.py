@@ -179,7 +179,7 @@ class MavlinkLink:
         self._handlers: dict[int, list[Handler]] = {}
         self._new_system_cbs: list[NewSystemCallback] = []
         self._system_peer: dict[int, Peer] = {}
-        self._acks: dict[tuple[int, int], asyncio.Queue[Message]] = {}
+        self._acks: dict[tuple[int, int], asyncio.Queue[Message | None]] = {}
         self._cmd_locks: dict[tuple[int, int], asyncio.Lock] = {}
         self._waiters: list[_Waiter] = []
         self._timesync: dict[int, tuple[int, asyncio.Future[TimesyncSample]]] = {}
@@ -231,15 +231,20 @@ class MavlinkLink:
             self._heartbeat_task = None
         if self._transport is not None:
             await self._transport.close()
-        err = NotConnected(self.url.display, "the link was closed")
+
+        def err() -> NotConnected:
+            return NotConnected(self.url.display, "the link was closed")
+
         for _, _, _, fut in self._waiters:
             if not fut.done():
-                fut.set_exception(err)
+                fut.set_exception(err())
         self._waiters.clear()
         for _, tfut in self._timesync.values():
             if not tfut.done():
-                tfut.set_exception(err)
+                tfut.set_exception(err())
         self._timesync.clear()
+        for q in self._acks.values():
+            q.put_nowait(None)  # wakes a command awaiting its ACK: it raises NotConnected
 
     async def __aenter__(self) -> MavlinkLink:
         await self.start()
@@ -545,7 +550,7 @@ class MavlinkLink:
         lock = self._cmd_locks.setdefault(key, asyncio.Lock())
         # One command of a kind in flight per system: its ACKs cannot be told apart.
         async with lock:
-            q: asyncio.Queue[Message] = asyncio.Queue()
+            q: asyncio.Queue[Message | None] = asyncio.Queue()
             self._acks[key] = q
             try:
                 return await self._command_attempts(key, build, timeout_s, retries, q)
@@ -558,7 +563,7 @@ class MavlinkLink:
         build: Callable[[int], Message],
         timeout_s: float,
         retries: int,
-        q: asyncio.Queue[Message],
+        q: asyncio.Queue[Message | None],
     ) -> int:
         target_system, command = key
         attempts = 0
@@ -596,9 +601,11 @@ class MavlinkLink:
                 return result
             raise CommandRejected(command, result, target_system)
 
-    async def _next_ack(self, q: asyncio.Queue[Message], timeout_s: float) -> Message:
+    async def _next_ack(self, q: asyncio.Queue[Message | None], timeout_s: float) -> Message:
         while True:
             ack = await asyncio.wait_for(q.get(), timeout_s)
+            if ack is None:
+                raise NotConnected(self.url.display, "the link was closed")
             # an ACK addressed to another GCS on a shared endpoint is not ours
             tgt = getattr(ack, "target_system", 0)
             if tgt in (0, self.source_system):

@@ -379,6 +379,24 @@ async def test_udpout_to_a_closed_port_does_not_break_the_link() -> None:
         assert link.stats.tx_messages >= 3
 
 
+async def test_close_fails_what_is_waiting_at_once(make_peer: Any) -> None:
+    link = await udpin_link(heartbeat_hz=0)
+    p = make_peer(1)
+    await p.udp_to(link.local_address[1])
+    p.heartbeat()
+    await link.wait_for_system(1, timeout_s=2)
+    p.policy = lambda m, i: None
+    cmd = asyncio.create_task(link.command_long(1, 1, ARM, [1], timeout_s=5.0, retries=3))
+    msg = asyncio.create_task(link.wait_message(1, "ATTITUDE", timeout_s=5.0))
+    await p.wait_for("COMMAND_LONG")
+    t0 = time.monotonic()
+    await link.close()
+    for task in (cmd, msg):
+        with pytest.raises(NotConnected, match="closed"):
+            await task
+    assert time.monotonic() - t0 < 0.5
+
+
 async def test_ipv6_and_host_names(make_peer: Any) -> None:
     async with MavlinkLink.open("udpin://[::1]:0", heartbeat_hz=50) as link:
         p = make_peer(1)
