@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime
+import os
 import sys
 import time
 
@@ -43,12 +44,14 @@ def main() -> None:
         rows.append((n, med))
         print(f"N={n:5d}: {med:10.0f} steps/s")
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
+    load = os.getloadavg()[0]
     with open("bench/RESULTS.md", "a", encoding="utf-8") as f:
         f.write(f"\n## vehicle_sim fast-time physics step ({stamp})\n\n")
         f.write(
-            "`.venv/bin/python bench/bench_sim_physics.py` - guidance_commands + fw_step + ContactChecker"
-            " (10 obstacles), all N aircraft per step, median of 5 x 1 s. Other helpers' tests"
-            " were running on the 2 cores at the same time.\n\n| N | steps/s |\n| --- | --- |\n"
+            "`.venv/bin/python bench/bench_sim_physics.py`: guidance_commands + fw_step +"
+            " ContactChecker (10 obstacles), all N aircraft per step, median of 5 x 1 s."
+            f" Load average {load:.1f}: other helpers' tests shared the 2 cores.\n\n"
+            "| N | steps/s |\n| --- | --- |\n"
         )
         for n, med in rows:
             f.write(f"| {n} | {med:,.0f} |\n")

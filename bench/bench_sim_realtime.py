@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import datetime
 import multiprocessing as mp
+import os
 import socket
 import sys
 import time
@@ -75,6 +76,7 @@ def main() -> None:
     from vehicle_sim.mission_file import SimSection
     from vehicle_sim.server import SimServer, mission_for_count, new_event_loop
 
+    load = os.getloadavg()[0]
     ports = free_ports(N)
     mission = mission_for_count(N, "px4", 0, SimSection(speed=1.0, telemetry_rate_hz=50.0))
     q: mp.Queue = mp.Queue()  # type: ignore[type-arg]
@@ -110,7 +112,8 @@ def main() -> None:
             "`.venv/bin/python bench/bench_sim_realtime.py` - 50 Hz GLOBAL_POSITION_INT,"
             " LOCAL_POSITION_NED and ATTITUDE per aircraft plus the slower streams; 20 Hz"
             " position setpoints into every aircraft from a separate load process (uvloop);"
-            f" {wall:.0f} s measured after 1 s warm-up. Other helpers' work shared the 2 cores.\n\n"
+            f" {wall:.0f} s measured after 1 s warm-up. Load average"
+            f" {load:.1f}: other helpers' work shared the 2 cores.\n\n"
         )
         f.write(f"- CPU of the simulator process: {cpu * 100:.1f} % of one core (target < 50 %)\n")
         f.write(f"- real-time factor: {rtf:.3f}; messages sent {tx:,}, setpoints handled {rx:,}\n")
