@@ -184,7 +184,35 @@ async def tick_loop(seconds: float, hz: float, observers: list[Any], work: Work)
     return {"tick": tick_lat, "obs": obs_cost, "cpu": cpu}
 
 
+class Timed:
+    """Wraps the bridge's state encoder to time it where it runs (the bridge's task): the
+    longest synchronous step the bridge takes on the loop, hence what it can add to a tick."""
+
+    def __init__(self) -> None:
+        from guidance.bridge import schema
+
+        self.schema = schema
+        self.orig = schema.encode_state
+        self.times: list[float] = []
+
+    def __enter__(self) -> Timed:
+        def timed(snapshot: FleetSnapshot, wall: float) -> bytes:
+            t0 = time.perf_counter()
+            try:
+                return self.orig(snapshot, wall)
+            finally:
+                self.times.append(time.perf_counter() - t0)
+
+        self.schema.encode_state = timed  # type: ignore[assignment]
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.schema.encode_state = self.orig  # type: ignore[assignment]
+
+
 async def part1(port: int, seconds: float, repeat: int) -> list[dict[str, Any]]:
+    """Blocks of `seconds` with and without the bridge, alternating, so both see the same
+    load from the rest of the machine; then the 100 Hz maximum for throughput."""
     prefix = f"bench/{uuid.uuid4().hex[:6]}"
     sub = await asyncio.create_subprocess_exec(
         sys.executable, "-c", SUBSCRIBER, str(port), prefix, stdout=asyncio.subprocess.PIPE
@@ -194,52 +222,51 @@ async def part1(port: int, seconds: float, repeat: int) -> list[dict[str, Any]]:
     import aiomqtt
 
     rows: list[dict[str, Any]] = []
-    configs = [("none", 0.0), ("bridge", 10.0), ("bridge", 100.0)]
+    plan = [("none", 0.0), ("bridge", 10.0)] * repeat + [("bridge", 100.0)]
     async with aiomqtt.Client("127.0.0.1", port) as ctl:
-        for rep in range(repeat):
-            for kind, rate in configs:
-                work = Work(100)
-                bridge = None
-                observers: list[Any] = []
-                if kind == "bridge":
-                    cfg = MqttConfig.from_fields(
-                        f"mqtt://127.0.0.1:{port}", topic_prefix=prefix, state_rate_hz=rate
-                    )
-                    bridge = MqttBridge(cfg)
-                    await bridge.start()
-                    observers.append(bridge)
-                hz = 20.0 if rate <= 20.0 else rate  # 100 Hz state needs 100 Hz snapshots
-                await tick_loop(1.0, hz, observers, work)  # warm-up
+        for i, (kind, rate) in enumerate(plan):
+            work = Work(100)
+            bridge = None
+            observers: list[Any] = []
+            if kind == "bridge":
+                cfg = MqttConfig.from_fields(
+                    f"mqtt://127.0.0.1:{port}", topic_prefix=prefix, state_rate_hz=rate
+                )
+                bridge = MqttBridge(cfg)
+                await bridge.start()
+                observers.append(bridge)
+            hz = 20.0 if rate <= 20.0 else rate  # 100 Hz of state needs 100 Hz of snapshots
+            await tick_loop(0.5, hz, observers, work)  # warm-up
+            with Timed() as timed:
                 t0 = time.time()
                 res = await tick_loop(seconds, hz, observers, work)
                 t1 = time.time()
-                await asyncio.sleep(0.3)  # let the last messages arrive
-                last = rep == repeat - 1 and (kind, rate) == configs[-1]
-                stop = {"t0": t0, "t1": t1, "last": last}
-                await ctl.publish(f"{prefix}/bench/stop", json.dumps(stop).encode(), qos=1)
-                got = json.loads(await sub.stdout.readline())
-                stats = bridge.stats() if bridge else None
-                if bridge:
-                    await bridge.stop()
-                rows.append(
-                    {
-                        "config": kind if kind == "none" else f"bridge, state {rate:g} Hz",
-                        "tick_hz": hz,
-                        "rep": rep,
-                        "tick": res["tick"],
-                        "obs": res["obs"],
-                        "delivered_per_s": got["n"] / got["seconds"],
-                        "lat": got["lat"],
-                        "published": stats.states_published if stats else 0,
-                        "cpu": res["cpu"],
-                    }
-                )
-                print(
-                    f"  rep {rep} {rows[-1]['config']:<24} tick p99 "
-                    f"{pct(res['tick'], 0.99) * 1e3:6.3f} ms, delivered "
-                    f"{rows[-1]['delivered_per_s']:6.1f} msg/s",
-                    flush=True,
-                )
+            await asyncio.sleep(0.3)  # let the last messages arrive
+            stop = {"t0": t0, "t1": t1, "last": i == len(plan) - 1}
+            await ctl.publish(f"{prefix}/bench/stop", json.dumps(stop).encode(), qos=1)
+            got = json.loads(await sub.stdout.readline())
+            stats = bridge.stats() if bridge else None
+            if bridge:
+                await bridge.stop()
+            rows.append(
+                {
+                    "config": kind if kind == "none" else f"bridge, state {rate:g} Hz",
+                    "tick_hz": hz,
+                    "tick": res["tick"],
+                    "obs": res["obs"],
+                    "delivered_per_s": got["n"] / got["seconds"],
+                    "lat": got["lat"],
+                    "published": stats.states_published if stats else 0,
+                    "cpu": res["cpu"],
+                    "encode": timed.times,
+                }
+            )
+            print(
+                f"  block {i} {rows[-1]['config']:<24} tick p99 "
+                f"{pct(res['tick'], 0.99) * 1e3:6.3f} ms, delivered "
+                f"{rows[-1]['delivered_per_s']:6.1f} msg/s",
+                flush=True,
+            )
     await sub.wait()
     return rows
 
@@ -328,10 +355,17 @@ def report(rows1: list[dict[str, Any]], rows2: list[dict[str, Any]], argv: list[
         )
     base = [x for r in rows1 if r["config"] == "none" for x in r["tick"]]
     b10 = [x for r in rows1 if r["config"] == "bridge, state 10 Hz" for x in r["tick"]]
+    enc = [x for r in rows1 if r["config"] == "bridge, state 10 Hz" for x in r["encode"]]
     out += [
         "",
-        f"p99 tick latency moved by {ms(pct(b10, 0.99) - pct(base, 0.99))} ms with the bridge "
-        "at 10 Hz (requirement: <= 1 ms).",
+        f"- p99 tick latency with the bridge at 10 Hz minus without: "
+        f"{ms(pct(b10, 0.99) - pct(base, 0.99))} ms (requirement: <= 1 ms); blocks of "
+        f"{len(rows1[0]['tick']) / rows1[0]['tick_hz']:g} s alternating, so both saw the same "
+        "load from the rest of the machine.",
+        f"- The bridge's longest synchronous step, the state encoder timed in place: p50 "
+        f"{ms(pct(enc, 0.5))} ms, p99 {ms(pct(enc, 0.99))} ms, max {ms(max(enc))} ms "
+        f"({len(enc)} messages): the most a publication can delay a tick that falls due "
+        "during it.",
     ]
     if rows2:
         out += [

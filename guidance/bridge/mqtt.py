@@ -266,6 +266,9 @@ class MqttBridge:
                 self._stats.last_error = reason
             except (aiomqtt.MqttError, OSError) as exc:
                 self._stats.last_error = str(exc) or type(exc).__name__
+            except Exception as exc:  # a bug here must not end the bridge: log, reconnect
+                log.exception("MQTT bridge: unexpected error; reconnecting")
+                self._stats.last_error = f"{type(exc).__name__}: {exc}"
             if self._stats.connected:
                 self._stats.connected = False
                 self._stats.disconnects += 1
