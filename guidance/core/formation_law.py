@@ -37,6 +37,7 @@ from guidance.core.kinematics import (
     inner_loop_gain,
     saturate,
     setpoint_from_overload,
+    turn_rate_limit,
 )
 from guidance.core.light_transmission import (
     DENSE_PAIR_LIMIT,
@@ -154,6 +155,25 @@ def navigation_term(
     return out
 
 
+def unreachable_by_turning(
+    q: FloatArray, psi: FloatArray, v: FloatArray, goal: FloatArray, limits: Limits
+) -> BoolArray:
+    """D22 capture: the goal lies inside the minimum-radius turn circle on its own side.
+
+    Extension of D22 (not in the spec): a fixed-wing cannot reach such a point by turning
+    toward it and settles into a loiter around its slot just outside r_goal (seen in the
+    Monte Carlo: orbits at 0.53-0.58 m with r_goal = R_min = 0.5 m). Flying straight until
+    the goal leaves the circle, then turning in, is the Dubins way out.
+    """
+    r_turn = v / turn_rate_limit(v, limits)
+    c, s = np.cos(psi), np.sin(psi)
+    rel = goal - q
+    side = np.where(c * rel[:, 1] - s * rel[:, 0] >= 0.0, 1.0, -1.0)
+    centre = q + (side * r_turn)[:, None] * np.stack((-s, c), axis=1)
+    off = goal - centre
+    return np.asarray(off[:, 0] ** 2 + off[:, 1] ** 2 < (r_turn * (1.0 - 1e-9)) ** 2, dtype=bool)
+
+
 @dataclass(frozen=True)
 class CoreEvent:
     """Something the law noticed at this tick (the runner adds the time)."""
@@ -207,6 +227,7 @@ class LawState:
     mode_t0: FloatArray
     episode: BoolArray
     side: IntArray  # latched E1 side (+1 CCW / -1 CW / 0 none)
+    blocked_t: FloatArray  # last time the E1 look-ahead was blocked (NaN: never)
     history: esc.StallHistory
     stalls: IntArray
     escapes: IntArray
@@ -314,6 +335,7 @@ class GuidanceLaw:
             mode_t0=np.full(n, np.nan),
             episode=np.zeros(n, dtype=bool),
             side=np.zeros(n, dtype=np.intp),
+            blocked_t=np.full(n, np.nan),
             history=esc.history_init(q0, self._window),
             stalls=np.zeros(n, dtype=np.intp),
             escapes=np.zeros(n, dtype=np.intp),
@@ -503,6 +525,7 @@ class GuidanceLaw:
         side = np.zeros(n, dtype=np.intp)
         subgoal = np.full((n, 2), np.nan)
         gap_bounds = np.full((n, 2), -1, dtype=np.intp)
+        blocked_t = state.blocked_t
         f_dis = np.ones(n)
         if ltm_apf:
             # Extension: aircraft that have arrived (D22: frozen, loitering at their slot)
@@ -524,7 +547,13 @@ class GuidanceLaw:
                     np.concatenate((pairs.z, fp.z)),
                 )
             blocked = avs.look_ahead_blocked(q, goals, e_pairs, e_centre, e_rav, prm.dr_max_m)
-            episode = ctrl & (blocked | (mode == esc.MODE_LM))
+            # Hysteresis (extension): an episode lasts e1_hold_s after the look-ahead clears,
+            # so a momentary clear view does not drop the latched side and flip it on the
+            # next block (seen in the Monte Carlo: a side flip steered into an obstacle).
+            hold = float(prm.extra.get("e1_hold_s", 1.0))
+            blocked_t = np.where(blocked & ctrl, t, state.blocked_t)
+            recent = ~np.isnan(blocked_t) & (t - np.nan_to_num(blocked_t) <= hold)
+            episode = ctrl & (blocked | recent | (mode == esc.MODE_LM))
             side = np.where(episode & state.episode, state.side, 0).astype(np.intp)
             if np.any(episode):
                 psi_ref = np.arctan2(to_goal[:, 1], to_goal[:, 0])
@@ -552,6 +581,7 @@ class GuidanceLaw:
 
         # u_beta: obstacles (eq 9, D12, D20) and neighbours (eq 10, D13)
         u_beta = np.zeros((n, 2))
+        repelled = np.zeros(n, dtype=bool)
         if pairs.k:
             pi = pairs.i
             dl = d_lim[pairs.o]
@@ -585,6 +615,7 @@ class GuidanceLaw:
             rel = p[pi] - p_nav[pi]
             radial = np.sum(nhat * rel, axis=1)
             force -= (prm.c2_beta * h * radial)[:, None] * nhat
+            repelled[pi[pairs.z - dl <= prm.rho0_m]] = True
             u_beta[:, 0] += np.bincount(pi, weights=force[:, 0], minlength=n)
             u_beta[:, 1] += np.bincount(pi, weights=force[:, 1], minlength=n)
         ii, jj = _inter_pairs(q, act, prm.d_lim_u_m + prm.rho1_m)
@@ -619,6 +650,11 @@ class GuidanceLaw:
             v_eff = np.clip(v, lim.v_min_m_s, lim.v_max_m_s)
             n_v, n_psi = accel_to_overload(u, psi, v_eff)
             n_v, n_psi = saturate(n_v, n_psi, v_eff, lim)
+            if gamma_stopped:
+                hold = (
+                    ctrl & ~episode & ~repelled & unreachable_by_turning(q, psi, v_eff, goals, lim)
+                )
+                n_psi = np.where(hold, 0.0, n_psi)
             fw_sp = setpoint_from_overload(
                 psi,
                 v_eff,
@@ -654,6 +690,7 @@ class GuidanceLaw:
             mode_t0=mode_t0,
             episode=episode,
             side=side,
+            blocked_t=blocked_t,
             history=history,
             stalls=stalls,
             escapes=escapes,
