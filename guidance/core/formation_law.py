@@ -651,10 +651,9 @@ class GuidanceLaw:
             n_v, n_psi = accel_to_overload(u, psi, v_eff)
             n_v, n_psi = saturate(n_v, n_psi, v_eff, lim)
             if gamma_stopped:
-                hold = (
-                    ctrl & ~episode & ~repelled & unreachable_by_turning(q, psi, v_eff, goals, lim)
-                )
-                n_psi = np.where(hold, 0.0, n_psi)
+                straight = ctrl & ~episode & ~repelled
+                straight &= unreachable_by_turning(q, psi, v_eff, goals, lim)
+                n_psi = np.where(straight, 0.0, n_psi)
             fw_sp = setpoint_from_overload(
                 psi,
                 v_eff,
