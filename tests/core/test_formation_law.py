@@ -255,3 +255,29 @@ def test_arrival_freezes_commands_and_reports_once() -> None:
     assert np.all(out.u == 0.0) and np.allclose(out.setpoint.heading_rad, psi)
     state, out = law.tick(state, q, psi, v, Obstacles.none(), 0.05)
     assert not any(e.kind == "arrived" for e in out.events)
+
+
+def test_d22_capture_detects_a_slot_inside_the_turn_circle() -> None:
+    from guidance.core.formation_law import unreachable_by_turning
+
+    lim = Limits()
+    q = np.zeros((4, 2))
+    psi = np.zeros(4)  # heading east; R = v / (v / R_min) = 0.5 m at v = 1
+    v = np.ones(4)
+    goals = np.array([[0.0, 0.5], [0.1, -0.45], [3.0, 0.0], [0.0, 1.2]])
+    got = unreachable_by_turning(q, psi, v, goals, lim)
+    assert got.tolist() == [True, True, False, False]
+
+
+def test_slot_orbit_is_broken_by_flying_straight() -> None:
+    # a follower circling its slot at 0.55 m tangentially (the loiter D22 warns about)
+    law = make_law(nav_mode=NavMode.STATIC)
+    g = FORMATION.goals
+    q = g.copy()
+    q[0] = g[0] + np.array([0.55, 0.0])
+    psi = np.full(5, 0.0)
+    psi[0] = math.pi / 2  # tangential
+    state = law.initial_state(q, 0.0)
+    state, out = law.tick(state, q, psi, np.ones(5), Obstacles.none(), 0.0)
+    assert not out.arrived[0]
+    assert out.setpoint.heading_rad[0] == pytest.approx(psi[0])  # no turn: fly out first
