@@ -68,9 +68,14 @@ PX4 flavour (what the sim does, and the PX4 source it follows)
   AUTO.LOITER. In the air: TEMPORARILY_REJECTED.
 * ARM/DISARM (400): arm ACCEPTED; disarm in the air without the force magic 21196 ->
   TEMPORARILY_REJECTED (Commander's answer for a denied arming transition).
-* Parameters (PARAM_REQUEST_LIST/READ/SET, REAL32 values, PX4's names): FW_AIRSPD_MIN,
+* SET_MODE message: handled like DO_SET_MODE (custom_mode split into main / sub mode).
+* Data-link loss: with NAV_DLL_ACT != 0 (default 0, disabled, as PX4), once a HEARTBEAT of
+  type MAV_TYPE_GCS has been seen, none for COM_DL_LOSS_T s (default 10) -> 1 Hold
+  (AUTO.LOITER), 2 Return (AUTO.RTL), 3 Land / 5 Terminate / 6 Disarm -> AUTO.LOITER.
+* Parameters (PARAM_REQUEST_LIST/READ/SET, all sent as REAL32, PX4's names): FW_AIRSPD_MIN,
   FW_AIRSPD_MAX, FW_AIRSPD_TRIM (m/s), COM_OF_LOSS_T (s), COM_OBL_RC_ACT, NAV_DLL_ACT,
-  NAV_LOITER_RAD (m), MAV_SYS_ID.
+  COM_DL_LOSS_T (s), NAV_LOITER_RAD (m), MAV_SYS_ID. A PARAM_SET out of range or for an
+  unknown name changes nothing; the value in force is echoed in PARAM_VALUE.
 
 ArduPlane flavour (ArduPlane/GCS_Mavlink.cpp, mode.h)
 -----------------------------------------------------
@@ -481,6 +486,8 @@ class Px4Autopilot(Autopilot):
     autopilot_enum = mav_common.MAV_AUTOPILOT_PX4
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
+        self.last_gcs_hb = -math.inf
+        self.dl_lost = False
         self.sp_times: list[float] = []
         self.stream_start = -math.inf
         self.last_sp = -math.inf
@@ -499,6 +506,7 @@ class Px4Autopilot(Autopilot):
                 "COM_OF_LOSS_T": Param(1.0, 0.0, 60.0),
                 "COM_OBL_RC_ACT": Param(5.0, 0.0, 7.0, integer=True),
                 "NAV_DLL_ACT": Param(0.0, 0.0, 6.0, integer=True),
+                "COM_DL_LOSS_T": Param(10.0, 5.0, 300.0),
                 "NAV_LOITER_RAD": Param(2.0, 0.1, 1000.0),
                 "MAV_SYS_ID": Param(float(self.system_id), 1.0, 254.0, integer=True),
             }
@@ -644,6 +652,16 @@ class Px4Autopilot(Autopilot):
             mav_common.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT,
         ):
             self._setpoint(msg, now)
+        elif mid == mav_common.MAVLINK_MSG_ID_HEARTBEAT:
+            if msg.type == mav_common.MAV_TYPE_GCS:
+                self.last_gcs_hb = now
+                if self.dl_lost:
+                    self.dl_lost = False
+                    self._emit("failsafe", "data link regained")
+        elif mid == mav_common.MAVLINK_MSG_ID_SET_MODE and msg.target_system == self.system_id:
+            # mavlink_receiver turns SET_MODE into DO_SET_MODE with the packed custom mode split
+            cm = int(msg.custom_mode)
+            self._set_mode_cmd(int(msg.base_mode), (cm >> 16) & 0xFF, (cm >> 24) & 0xFF, now)
 
     def _setpoint(self, msg: Any, now: float) -> None:
         if now - self.last_sp > self.params["COM_OF_LOSS_T"]:
@@ -701,6 +719,18 @@ class Px4Autopilot(Autopilot):
             target = "RTL" if act == 3 else "LOITER"
             self._emit("failsafe", f"offboard lost: COM_OBL_RC_ACT={act} -> {target}")
             self._enter(target, "offboard loss failsafe")
+        act = int(self.params["NAV_DLL_ACT"])
+        if (
+            act != 0
+            and not self.dl_lost
+            and math.isfinite(self.last_gcs_hb)
+            and now - self.last_gcs_hb > self.params["COM_DL_LOSS_T"]
+        ):
+            self.dl_lost = True
+            target = "RTL" if act == 2 else "LOITER"
+            self._emit("failsafe", f"data link lost: NAV_DLL_ACT={act} -> {target}")
+            if not self.on_ground:
+                self._enter(target, "data link loss failsafe")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,4 +1,4 @@
-"""`vehicle-sim` as a process: endpoints printed, SIGTERM exits cleanly with the truth log flushed."""
+"""`vehicle-sim` as a process: URLs printed, SIGTERM exits cleanly, truth log flushed."""
 
 from __future__ import annotations
 

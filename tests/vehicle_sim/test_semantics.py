@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import itertools
 import math
 
 from pymavlink.dialects.v20 import common as c
@@ -371,3 +372,37 @@ async def test_ardupilot_do_reposition_enters_guided_and_circles_the_point() -> 
         assert tr.modes[0] == "GUIDED"
         d = math.hypot(tr.q[0, 0] - 0.0, tr.q[0, 1] - 11.12)
         assert 1.5 < d < 2.6  # on the 2 m WP_LOITER_RAD circle
+
+
+async def test_px4_set_mode_message_and_data_link_loss_failsafe() -> None:
+    async with sim_and_gcs("px4", speed=10.0) as (sim, gcs):
+        gcs.send(c.MAVLink_set_mode_message(1, 1, 4 << 16 | 5 << 24))  # AUTO.RTL
+        await gcs.wait("HEARTBEAT", pred=lambda m: m.custom_mode == 4 << 16 | 5 << 24)
+        gcs.send(c.MAVLink_set_mode_message(1, 1, 4 << 16 | 3 << 24))  # AUTO.LOITER
+        await gcs.wait("HEARTBEAT", pred=lambda m: m.custom_mode == 4 << 16 | 3 << 24)
+        for name, val in ((b"NAV_DLL_ACT", 2.0), (b"COM_DL_LOSS_T", 5.0)):
+            gcs.send(c.MAVLink_param_set_message(1, 1, name, val, c.MAV_PARAM_TYPE_REAL32))
+            await gcs.wait("PARAM_VALUE", pred=lambda m, n=name: m.param_id == n.decode())
+        gcs.send(c.MAVLink_heartbeat_message(c.MAV_TYPE_GCS, 8, 0, 0, 0, 3))
+        await asyncio.sleep(0.01)
+        last = sim.autopilot("uav1").last_gcs_hb  # type: ignore[attr-defined]
+        await until_sim(sim, last + 4.8)
+        assert sim.truth().modes[0] == "LOITER"
+        await until_sim(sim, last + 5.2)
+        assert sim.truth().modes[0] == "RTL"
+
+
+async def test_reorder_fault_delivers_out_of_order() -> None:
+    async with sim_and_gcs("px4", speed=10.0) as (sim, gcs):
+        sim.inject_fault("uav1", reorder=0.3, latency_s=0.001, direction="out")
+        await asyncio.sleep(0.02)
+        gcs.drain()
+        await asyncio.sleep(0.3)
+        stamps = []
+        while not gcs.queue.empty():
+            m = gcs.queue.get_nowait()
+            if m.get_type() == "ATTITUDE":
+                stamps.append(m.time_boot_ms)
+        inversions = sum(b < a for a, b in itertools.pairwise(stamps))
+        assert len(stamps) > 50 and inversions >= 5
+        assert sim.stats("uav1")["out_reordered"] > 0

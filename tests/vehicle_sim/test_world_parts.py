@@ -95,3 +95,32 @@ def test_bad_mission_names_file_and_field(tmp_path: Path, edit, field: str) -> N
         load_sim_mission(p)
     assert str(p) in str(ei.value)
     assert field in str(ei.value)
+
+
+async def test_position_noise_perturbs_reported_not_true_position() -> None:
+    import asyncio
+
+    from pymavlink.dialects.v20 import common as c
+
+    from tests.vehicle_sim.conftest import Gcs, free_udp_port
+    from vehicle_sim.mission_file import parse_sim_mission
+    from vehicle_sim.server import SimServer
+
+    port = free_udp_port()
+    data = {
+        "origin": {"lat_deg": 0.0, "lon_deg": 0.0},
+        "aircraft": [{"id": "a", "system_id": 1, "url": f"udpin://127.0.0.1:{port}"}],
+        "sim": {"position_noise_m": 0.5},
+    }
+    gcs = Gcs(c)
+    tr, _ = await asyncio.get_running_loop().create_datagram_endpoint(
+        lambda: gcs, local_addr=("127.0.0.1", port)
+    )
+    async with SimServer(parse_sim_mission(data, "t"), speed=5.0) as sim:
+        xs = []
+        for _ in range(40):
+            m = await gcs.wait("LOCAL_POSITION_NED")
+            xs.append(m.y)  # east; the aircraft is frozen at x = 0
+        assert 0.3 < float(np.std(xs)) < 0.8
+        assert sim.truth().q[0, 0] == 0.0
+    tr.close()
