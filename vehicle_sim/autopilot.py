@@ -292,6 +292,11 @@ class AircraftGeo:
         y = math.radians(lat_deg - self.lat0_deg) * self.R
         return x, y
 
+    def to_geo_scalar(self, x: float, y: float) -> tuple[float, float]:
+        lat = self.lat0_deg + math.degrees(y / self.R)
+        lon = self.lon0_deg + math.degrees(x / (self.R * self._coslat))
+        return lat, lon
+
     def to_geo(self, x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
         lat = self.lat0_deg + np.degrees(y / self.R)
         lon = self.lon0_deg + np.degrees(x / (self.R * self._coslat))

@@ -24,7 +24,6 @@ from vehicle_sim.autopilot import (
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_UNSUPPORTED,
     Autopilot,
-    enu_to_compass_deg,
 )
 from vehicle_sim.faults import FaultInjector
 
@@ -33,8 +32,9 @@ log = logging.getLogger(__name__)
 MAV_TYPE_FIXED_WING = 1
 COMP_ID = 1
 
-# streams: message id -> default rate (Hz, simulated time); telemetry_rate_hz overrides the
-# position streams
+# streams: message id -> default rate (Hz, simulated time): GLOBAL_POSITION_INT and ATTITUDE
+# at sim.telemetry_rate_hz, LOCAL_POSITION_NED at up to 10 Hz (its origin is the autopilot's;
+# clients raise it with SET_MESSAGE_INTERVAL if they want it)
 STREAM_IDS = (
     mav_common.MAVLINK_MSG_ID_HEARTBEAT,
     mav_common.MAVLINK_MSG_ID_SYS_STATUS,
@@ -54,7 +54,7 @@ def default_rates(telemetry_rate_hz: float, range_rate_hz: float | None) -> dict
         mav_common.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
         mav_common.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
         mav_common.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: telemetry_rate_hz,
-        mav_common.MAVLINK_MSG_ID_LOCAL_POSITION_NED: telemetry_rate_hz,
+        mav_common.MAVLINK_MSG_ID_LOCAL_POSITION_NED: min(telemetry_rate_hz, 10.0),
         mav_common.MAVLINK_MSG_ID_ATTITUDE: telemetry_rate_hz,
         mav_common.MAVLINK_MSG_ID_VFR_HUD: 4.0,
         mav_common.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
@@ -341,6 +341,11 @@ class AircraftLink(asyncio.DatagramProtocol):
         )
 
 
+def _compass_deg(psi: float) -> float:
+    """ENU radians (CCW from east) -> compass degrees in [0, 360), scalar."""
+    return (90.0 - math.degrees(psi)) % 360.0
+
+
 def _text(v: Any) -> str:
     if isinstance(v, bytes):
         v = v.decode("ascii", "replace")
@@ -370,7 +375,7 @@ def build_stream(
     vn, ve = v * math.sin(psi), v * math.cos(psi)
     yaw_ned = math.atan2(math.cos(psi), math.sin(psi))  # compass radians in (-pi, pi]
     if msg_id == mav_common.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-        hdg = round(float(enu_to_compass_deg(np.array(psi))) * 100.0) % 36000
+        hdg = round(_compass_deg(psi) * 100.0) % 36000
         return d.MAVLink_global_position_int_message(
             ms,
             round(geo_lat * 1e7),
@@ -396,7 +401,7 @@ def build_stream(
             MAV_TYPE_FIXED_WING, ap.autopilot_enum, base, custom, status, 3
         )
     if msg_id == mav_common.MAVLINK_MSG_ID_VFR_HUD:
-        hdg_i = round(float(enu_to_compass_deg(np.array(psi)))) % 360
+        hdg_i = round(_compass_deg(psi)) % 360
         thr = 0 if ap.on_ground else 50
         return d.MAVLink_vfr_hud_message(v, v, hdg_i, thr, geo.alt0_m + alt, climb)
     if msg_id == mav_common.MAVLINK_MSG_ID_SYS_STATUS:

@@ -452,7 +452,7 @@ class SimServer:
         q = s.q[i]
         if self.position_noise_m > 0.0 and msg_id in (33, 32):
             q = q + self._noise_rng.normal(0.0, self.position_noise_m, 2)
-        lat, lon = self.geo.to_geo(np.array(q[0]), np.array(q[1]))
+        lat, lon = self.geo.to_geo_scalar(float(q[0]), float(q[1]))
         rng_cm = None
         max_cm = min(round(self.range_m * 100), 65533)
         if msg_id == 330:
