@@ -802,13 +802,14 @@ class ArduPlaneAutopilot(Autopilot):
             self.table.radius[self.i] = self.loiter_radius()
 
     def heartbeat_modes(self) -> tuple[int, int]:
-        base = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        # GCS_MAVLINK_Plane::base_mode: navigation modes GUIDED|STABILIZE, others STABILIZE,
+        # MANUAL none; MANUAL_INPUT with the default stick mixing; never AUTO_ENABLED (APM's
+        # "does not match what APM does in any mode"); CUSTOM_MODE always
+        base = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | 64
         if self.mode in ("AUTO", "GUIDED", "RTL", "LOITER", "TAKEOFF", "CIRCLE"):
-            base |= 4 | 8 | 16  # AUTO, GUIDED, STABILIZE enabled (ArduPlane's mavlink_base_mode)
+            base |= 8 | 16
         elif self.mode != "MANUAL":
             base |= 16
-        else:
-            base |= 64
         if self.armed:
             base |= MAV_MODE_FLAG_SAFETY_ARMED
         return base, PLANE_MODE_NUMBERS[self.mode]
