@@ -76,6 +76,7 @@ MAV_RESULT_ACCEPTED = mavlink2.MAV_RESULT_ACCEPTED
 MAV_RESULT_IN_PROGRESS = mavlink2.MAV_RESULT_IN_PROGRESS
 _MANY_PEERS = ("udpin", "tcpin")
 _DUPLICATE_WINDOW_S = 3.0  # a system id heard from two peers within this: warn
+_MAX_PEERS_PER_SYSTEM = 16
 
 
 @dataclass(slots=True)
@@ -319,6 +320,8 @@ class MavlinkLink:
                     _DUPLICATE_WINDOW_S,
                 )
         st.peers[peer] = now
+        if len(st.peers) > _MAX_PEERS_PER_SYSTEM:  # a vehicle hopping ports: keep the newest
+            del st.peers[min(st.peers, key=st.peers.__getitem__)]
         st.last_seen_s = now
         st.messages += 1
         self._system_peer[sid] = peer

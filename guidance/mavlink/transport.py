@@ -20,7 +20,7 @@ import sys
 import time
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
@@ -382,8 +382,8 @@ class _StreamProtocol(asyncio.Protocol):
         self.transport: asyncio.Transport | None = None
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        assert isinstance(transport, asyncio.Transport)
-        self.transport = transport
+        # uvloop's TCPTransport does not subclass asyncio.Transport: no isinstance check
+        self.transport = cast(asyncio.Transport, transport)
         self.owner._connections[self.peer] = self
 
     def data_received(self, data: bytes) -> None:
@@ -438,7 +438,9 @@ class StreamTransport(MavTransport):
                 proto.transport.close()
         if self._server is not None:
             self._server.close()
-            await self._server.wait_closed()
+            # some loops wait here for every accepted connection; never hang a shutdown
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._server.wait_closed(), 1.0)
 
     @property
     def local_address(self) -> tuple[str, int] | None:

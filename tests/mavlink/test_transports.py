@@ -235,3 +235,30 @@ def test_mavutil_vehicle_heartbeat_and_ack_over_udp(mavutil2: Any) -> None:
     assert out["confirmations"] == [0, 1]
     assert "MAV_RESULT_FAILED" in str(out["error"])
     assert (255, mav2.MAV_TYPE_GCS) in out["gcs_heartbeats"]
+
+
+def test_tcp_and_serial_on_uvloop(peer_class: Any) -> None:
+    import uvloop
+
+    async def scenario() -> tuple[int, int]:
+        async with MavlinkLink.open("tcpin://127.0.0.1:0", heartbeat_hz=20) as link:
+            p = peer_class(1)
+            await p.tcp_connect(link.local_address[1])
+            p.heartbeat()
+            await link.wait_for_system(1, timeout_s=2)
+            r_tcp = await link.command_long(1, 1, 400, [1], timeout_s=0.5, retries=1)
+            p.close()
+        master, slave = os.openpty()
+        tty.setraw(master)
+        enc = mav2.MAVLink(None, 2, 1)
+        try:
+            async with MavlinkLink.open(f"serial://{os.ttyname(slave)}:115200") as link:
+                os.write(master, mav2.MAVLink_heartbeat_message(1, 3, 0, 0, 4, 3).pack(enc))
+                sid = await link.wait_for_system(2, timeout_s=2)
+        finally:
+            os.close(master)
+            os.close(slave)
+        return r_tcp, sid
+
+    with asyncio.Runner(loop_factory=uvloop.new_event_loop) as runner:
+        assert runner.run(scenario()) == (0, 2)
