@@ -51,6 +51,19 @@ def make_law(scenario: Scenario, airframe: AirframeLimits | None = None) -> Guid
     )
 
 
+def _could_touch(q: np.ndarray, world: ObstacleField, d_coll: float, reach: float) -> bool:
+    """Whether any aircraft is within `reach` of a contact (obstacle edge or d_coll of another)."""
+    if world.radius.size:
+        d = q[:, None, :] - world.centre[None, :, :]
+        lim = world.radius + 0.5 * reach
+        if np.any(d[..., 0] ** 2 + d[..., 1] ** 2 < lim * lim):
+            return True
+    dq = q[:, None, :] - q[None, :, :]
+    s2 = dq[..., 0] ** 2 + dq[..., 1] ** 2
+    np.fill_diagonal(s2, np.inf)
+    return bool(np.any(s2 < (d_coll + reach) ** 2))
+
+
 def simulate(
     scenario: Scenario,
     *,
@@ -107,6 +120,11 @@ def simulate(
             progress(min(1.0, t / scenario.duration_s))
         if not np.any(flying) or k == ticks - 1:
             break
+        # contacts can only begin within this period if something is nearer than the
+        # distance the fleet can close in one period: skip the per-step check otherwise
+        check = bool(touching_o or touching_a) or _could_touch(
+            plant.q, world, d_coll, 2.0 * af.v_max_m_s * control_dt + 1e-6
+        )
         for _ in range(substeps):
             if fw:
                 plant = fw_step(
@@ -120,6 +138,8 @@ def simulate(
                 )
             else:
                 plant = di_step(plant, out.u, af, dt, active=flying)
+            if not check:
+                continue
             hit = contacts(plant.q, world, d_coll)
             now_o = {(int(a), int(b)) for a, b in hit.obstacle}
             now_a = {(int(a), int(b)) for a, b in hit.aircraft}

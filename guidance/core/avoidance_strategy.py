@@ -17,6 +17,12 @@ from scipy.spatial import cKDTree
 from guidance.core.kinematics import wrap
 from guidance.core.light_transmission import DENSE_PAIR_LIMIT, TWO_PI, Pairs, cone
 
+
+def _nz(mask: NDArray[np.bool_]) -> NDArray[np.intp]:
+    """Indices of the true entries (np.flatnonzero without its ravel)."""
+    return np.nonzero(mask)[0]
+
+
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 BoolArray = NDArray[np.bool_]
@@ -35,7 +41,7 @@ def segment_point_distance(p0: FloatArray, p1: FloatArray, c: FloatArray) -> Flo
     seg = p1 - p0
     seg2 = np.maximum(seg[..., 0] ** 2 + seg[..., 1] ** 2, 1e-24)
     w = c - p0
-    t = np.clip((w[..., 0] * seg[..., 0] + w[..., 1] * seg[..., 1]) / seg2, 0.0, 1.0)
+    t = np.minimum(np.maximum((w[..., 0] * seg[..., 0] + w[..., 1] * seg[..., 1]) / seg2, 0.0), 1.0)
     foot = p0 + t[..., None] * seg - c
     return _norm(foot)
 
@@ -86,7 +92,7 @@ def gap_geometry(
     e_ab = ab / dist[:, None]
     width = dist - da - db
     mid = ca + (da + 0.5 * width)[:, None] * e_ab
-    normal = np.stack((-e_ab[:, 1], e_ab[:, 0]), axis=1)
+    normal = np.column_stack((-e_ab[:, 1], e_ab[:, 0]))
     to_mid = mid - q
     flip = np.sum(normal * to_mid, axis=1) < 0.0
     normal = np.where(flip[:, None], -normal, normal)
@@ -99,7 +105,7 @@ def kappa(ell: FloatArray, d: FloatArray, r_min_m: float) -> FloatArray:
     """Situation 2 [R]: cos(theta) >= kappa = (2Rd - l^2 - 2ld) / (2R(l + d))."""
     ell = np.asarray(ell, dtype=np.float64)
     d = np.asarray(d, dtype=np.float64)
-    if np.any(ell + d <= 0.0) or not r_min_m > 0.0:
+    if (ell + d <= 0.0).any() or not r_min_m > 0.0:
         raise ValueError("kappa: need l + d > 0 and R_min > 0")
     return np.asarray(
         (2.0 * r_min_m * d - ell * ell - 2.0 * ell * d) / (2.0 * r_min_m * (ell + d)),
@@ -112,8 +118,8 @@ def incidence_limits(
 ) -> tuple[FloatArray, FloatArray]:
     """Situation 2: theta_1 = arccos(clip(kappa_b)), theta_2 = -arccos(clip(kappa_a)), l = g/2."""
     ell = np.maximum(0.5 * np.asarray(width, dtype=np.float64), 0.0)
-    theta1 = np.arccos(np.clip(kappa(ell, db, r_min_m), -1.0, 1.0))
-    theta2 = -np.arccos(np.clip(kappa(ell, da, r_min_m), -1.0, 1.0))
+    theta1 = np.arccos(np.minimum(np.maximum(kappa(ell, db, r_min_m), -1.0), 1.0))
+    theta2 = -np.arccos(np.minimum(np.maximum(kappa(ell, da, r_min_m), -1.0), 1.0))
     return theta1, theta2
 
 
@@ -209,11 +215,11 @@ def _linear_sectors(
     change = np.empty(i_s.shape[0], dtype=bool)
     change[0] = True
     np.not_equal(i_s[1:], i_s[:-1], out=change[1:])
-    first = np.flatnonzero(change)
+    first = _nz(change)
     last = np.r_[first[1:] - 1, i_s.shape[0] - 1]
     not_last = np.ones(i_s.shape[0], dtype=bool)
     not_last[last] = False
-    k = np.flatnonzero(not_last)
+    k = _nz(not_last)
     inner = lo_s[k + 1] - ends[k] > 0.0
     k = k[inner]
     low_open = lo_s[first] > -fov
@@ -261,11 +267,11 @@ def candidates(
     sub-goal q + l_e e(phi_e) with l_e = sqrt(z^2 - r_av^2) + r_av.
     """
     sel = rows[pairs.i]
-    if not np.any(sel):
+    if not (sel).any():
         e_i = np.zeros(0, dtype=np.intp)
         e_f = np.zeros(0)
         return Candidates(e_i, e_i, e_f, e_f, np.zeros((0, 2)), np.zeros(0, bool), e_f)
-    idx = np.flatnonzero(sel)
+    idx = _nz(sel)
     sub = Pairs(pairs.i[idx], pairs.o[idx], pairs.d[idx], pairs.z[idx])
     beta, alpha = cone(sub, r_av)
     rel = wrap(beta - psi_ref[sub.i])
@@ -295,8 +301,8 @@ def candidates(
     bounds = np.full((c_n, 2), -1, dtype=np.intp)
     qa = q[air]
     is_gap = kind == KIND_GAP
-    if np.any(is_gap):
-        g = np.flatnonzero(is_gap)
+    if (is_gap).any():
+        g = _nz(is_gap)
         oa = sub.o[all_src[lower[g]]]
         ob = sub.o[all_src[upper[g]]]
         ok, gap = gap_admissible(qa[g], oa, ob, centre, d_lim, r_min_m, l_b_m)
@@ -304,12 +310,12 @@ def candidates(
         admissible[g] = ok
         bounds[g, 0] = oa
         bounds[g, 1] = ob
-        dist_m = np.clip(_norm(gap.mid - qa[g]), 0.0, dr_max_m)
+        dist_m = np.minimum(np.maximum(_norm(gap.mid - qa[g]), 0.0), dr_max_m)
         p[g] = width[g] / TWO_PI * np.exp(-delta * (dr_max_m - dist_m))
         subgoal[g] = gap.mid + subgoal_margin_m * gap.normal
         to_sub = gap.mid - qa[g]
         direction[g] = np.arctan2(to_sub[:, 1], to_sub[:, 0])
-    op = np.flatnonzero(~is_gap)
+    op = _nz(~is_gap)
     if op.size:
         edge_rel = np.where(lower[op] < 0, stop[op], start[op])
         edge = np.where(lower[op] < 0, upper[op], lower[op])
@@ -322,9 +328,13 @@ def candidates(
         # applies to open sectors too, with Delta r = z_e (eq 5, row 1), as it does to gaps
         # with Delta r = |q - M|; otherwise a sector truncated by the FOV next to a near
         # obstacle outranks one next to a far obstacle (S6's asymmetric flankers).
-        p[op] = width[op] / TWO_PI * np.exp(-delta * (dr_max_m - np.clip(z_e, 0.0, dr_max_m)))
+        p[op] = (
+            width[op]
+            / TWO_PI
+            * np.exp(-delta * (dr_max_m - np.minimum(np.maximum(z_e, 0.0), dr_max_m)))
+        )
         direction[op] = phi
-        subgoal[op] = qa[op] + ell[:, None] * np.stack((np.cos(phi), np.sin(phi)), axis=1)
+        subgoal[op] = qa[op] + ell[:, None] * np.column_stack((np.cos(phi), np.sin(phi)))
     return Candidates(air, kind, direction, p, subgoal, admissible, width, bounds)
 
 
@@ -344,7 +354,7 @@ def select(
     """
     chosen = np.full(n, -1, dtype=np.intp)
     chosen_side = np.zeros(n, dtype=np.intp)
-    ok = np.flatnonzero(cand.admissible)
+    ok = _nz(cand.admissible)
     if ok.size == 0:
         return chosen, chosen_side
     air = cand.aircraft[ok]
@@ -368,7 +378,7 @@ def select(
     ok, air, cside, rel_v = ok[close], air[close], cside[close], rel_v[close]
     # exact tie: the most counter-clockwise direction (largest signed angle) wins
     order = np.lexsort((rel_v, air))
-    last = np.r_[np.flatnonzero(air[order][1:] != air[order][:-1]), order.size - 1]
+    last = np.r_[_nz(air[order][1:] != air[order][:-1]), order.size - 1]
     pick = order[last]
     chosen[air[pick]] = ok[pick]
     chosen_side[air[pick]] = cside[pick]

@@ -74,7 +74,7 @@ def history_record(h: StallHistory, q: FloatArray, lambda_tick_m: float) -> Stal
 
 def history_reset(h: StallHistory, mask: BoolArray) -> StallHistory:
     """Spec 1.6: reset the history of the masked aircraft (on escape entry and exit)."""
-    if not np.any(mask):
+    if not (mask).any():
         return h
     return replace(
         h,

@@ -51,6 +51,12 @@ from guidance.core.params import LawParams, Limits, Method, NavMode, Plant
 from guidance.core.potential_fields import barrier_force, bump, unit_normals
 from guidance.core.scenario import Formation, Obstacles
 
+
+def _nz(mask: NDArray[np.bool_]) -> NDArray[np.intp]:
+    """Indices of the true entries (np.flatnonzero without its ravel)."""
+    return np.nonzero(mask)[0]
+
+
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 BoolArray = NDArray[np.bool_]
@@ -73,7 +79,7 @@ def reform_adjacency(adjacency: FloatArray, active: BoolArray, leader: int) -> F
     if not 0 <= leader < n:
         raise ValueError(f"reform_adjacency: leader {leader} is not an aircraft index")
     lost = ~act
-    if np.any(lost):
+    if (lost).any():
         for _ in range(n):
             via = (a[:, lost].astype(np.int64) @ a[lost, :].astype(np.int64)) > 0
             grown = a | via
@@ -108,7 +114,7 @@ def promote_leader(
     act = np.asarray(active, dtype=bool).reshape(-1)
     if act.shape != (formation.n,):
         raise ValueError(f"promote_leader: active must have {formation.n} entries")
-    if not np.any(act):
+    if not (act).any():
         raise ValueError("promote_leader: no active aircraft to lead")
     if new_leader is None:
         d = np.sqrt(np.sum((formation.eps - formation.eps[formation.leader]) ** 2, axis=1))
@@ -169,7 +175,7 @@ def unreachable_by_turning(
     c, s = np.cos(psi), np.sin(psi)
     rel = goal - q
     side = np.where(c * rel[:, 1] - s * rel[:, 0] >= 0.0, 1.0, -1.0)
-    centre = q + (side * r_turn)[:, None] * np.stack((-s, c), axis=1)
+    centre = q + (side * r_turn)[:, None] * np.column_stack((-s, c))
     off = goal - centre
     return np.asarray(off[:, 0] ** 2 + off[:, 1] ** 2 < (r_turn * (1.0 - 1e-9)) ** 2, dtype=bool)
 
@@ -240,7 +246,7 @@ class LawState:
 
 def _inter_pairs(q: FloatArray, present: BoolArray, reach: float) -> tuple[IntArray, IntArray]:
     """Ordered pairs (i, j), i != j, of present aircraft within reach (dense or k-d tree)."""
-    idx = np.flatnonzero(present)
+    idx = _nz(present)
     n = idx.shape[0]
     if n < 2:
         e = np.zeros(0, dtype=np.intp)
@@ -351,7 +357,7 @@ class GuidanceLaw:
         n = self.formation.n
         if q.shape != (n, 2):
             raise ValueError(f"q must have shape ({n}, 2), got {q.shape}")
-        if not np.all(np.isfinite(q)):
+        if not (np.isfinite(q)).all():
             raise ValueError("q must be finite")
         return q
 
@@ -388,9 +394,9 @@ class GuidanceLaw:
         v = np.asarray(v, dtype=np.float64).reshape(-1)
         if psi.shape != (n,) or v.shape != (n,):
             raise ValueError(f"psi and v must have {n} entries, got {psi.shape}, {v.shape}")
-        if not (np.all(np.isfinite(psi)) and np.all(np.isfinite(v))):
+        if not ((np.isfinite(psi)).all() and (np.isfinite(v)).all()):
             raise ValueError("psi and v must be finite")
-        if np.any(v < 0.0):
+        if (v < 0.0).any():
             raise ValueError("v must be >= 0 (a speed)")
         if not math.isfinite(t):
             raise ValueError("t must be finite")
@@ -436,20 +442,20 @@ class GuidanceLaw:
         new_arrival = act & ~state.arrived & (dist_goal <= prm.r_goal_m)
         arrived = state.arrived | new_arrival
         arrival_t = np.where(new_arrival, t, state.arrival_t)
-        for i in np.flatnonzero(new_arrival):
+        for i in _nz(new_arrival):
             events.append(CoreEvent(int(i), "arrived"))
         ctrl = act & ~arrived
 
         c = np.cos(psi)
         s = np.sin(psi)
-        p = np.stack((v * c, v * s), axis=1)
+        p = np.column_stack((v * c, v * s))
         p[arrived | ~act] = 0.0
 
         # obstacles and the LTM (eqs 1-7)
         centre, radius = obstacles.centre, obstacles.radius
         d_lim = radius + prm.m_s_m
         r_av = d_lim + prm.m_a_m
-        ci = np.flatnonzero(ctrl)
+        ci = _nz(ctrl)
         sub = near_pairs(q[ci], centre, prm.dr_max_m)
         pairs = Pairs(ci[sub.i], sub.o, sub.d, sub.z)
         ltm = light_transmission(
@@ -463,7 +469,7 @@ class GuidanceLaw:
                 np.where(np.isnan(state.p_f), p_now, state.p_f), p_now, dt, prm.tau_p_s
             )
         )
-        for i in np.flatnonzero(ltm.collided & ctrl):
+        for i in _nz(ltm.collided & ctrl):
             events.append(CoreEvent(int(i), "limit_violation"))
 
         # Alg. 1: exits first, then new stalls (Def. 2, E2, E3)
@@ -475,15 +481,15 @@ class GuidanceLaw:
             age = t - mode_t0
             exit_now = np.zeros(n, dtype=bool)
             lm = in_esc & (mode == esc.MODE_LM)
-            if np.any(lm):
+            if (lm).any():
                 ready = np.zeros(n, dtype=bool)
-                lm_i = np.flatnonzero(lm & (age >= prm.t_esc_min_s))
+                lm_i = _nz(lm & (age >= prm.t_esc_min_s))
                 if lm_i.size:
                     ready[lm_i] = esc.lm_exit_ready(q[lm_i], goals[lm_i], centre, r_av)
                 exit_now |= lm & (ready | (age >= prm.t_esc_max_s))
             exit_now |= in_esc & (mode == esc.MODE_NR) & (age >= prm.t_esc_max_s)
             exit_now |= (mode != esc.MODE_NONE) & (arrived | ~act)
-            for i in np.flatnonzero(exit_now):
+            for i in _nz(exit_now):
                 events.append(CoreEvent(int(i), "escape_end", esc.MODE_NAMES[int(mode[i])]))
             mode[exit_now] = esc.MODE_NONE
             mode_t0[exit_now] = np.nan
@@ -497,7 +503,7 @@ class GuidanceLaw:
             stuck = esc.windowed_stuck(history, prm.lambda_w_m)
         stuck = stuck & ctrl & (mode == esc.MODE_NONE) & ~exit_now
         ever_stuck = state.ever_stuck | stuck
-        stall_i = np.flatnonzero(stuck)
+        stall_i = _nz(stuck)
         if stall_i.size:
             stalls[stall_i] += 1
             for i in stall_i:
@@ -533,7 +539,7 @@ class GuidanceLaw:
             # (the paper's Gamma_o counts neighbours as obstacles); a late aircraft would
             # otherwise fly into a frozen one that sits on its straight line to its slot.
             e_pairs, e_centre, e_dlim, e_rav = pairs, centre, d_lim, r_av
-            frozen = np.flatnonzero(arrived & act)
+            frozen = _nz(arrived & act)
             if frozen.size and ci.size:
                 f_r = np.full(frozen.size, prm.d_coll_u_m)
                 e_centre = np.concatenate((centre, q[frozen]))
@@ -555,14 +561,14 @@ class GuidanceLaw:
             recent = ~np.isnan(blocked_t) & (t - np.nan_to_num(blocked_t) <= hold)
             episode = ctrl & (blocked | recent | (mode == esc.MODE_LM))
             side = np.where(episode & state.episode, state.side, 0).astype(np.intp)
-            if np.any(episode):
+            if (episode).any():
                 psi_ref = np.arctan2(to_goal[:, 1], to_goal[:, 0])
                 chosen, chosen_side, cand = self._choose(
                     q, psi, psi_ref, episode, side, e_pairs, e_centre, e_dlim, e_rav
                 )
                 has = chosen >= 0
-                if np.any(has):
-                    hi = np.flatnonzero(has)
+                if (has).any():
+                    hi = _nz(has)
                     subgoal[hi] = cand.subgoal[chosen[hi]]
                     gap_bounds[hi] = cand.bounds[chosen[hi]]
                     side[hi] = np.where(side[hi] == 0, chosen_side[hi], side[hi])
@@ -570,7 +576,7 @@ class GuidanceLaw:
                     if self.plant == Plant.FW:
                         to_s = subgoal[hi] - q[hi]
                         ds = np.maximum(np.sqrt(np.sum(to_s * to_s, axis=1)), 1e-9)
-                        sp = np.clip(v[hi], lim.v_min_m_s, prm.v_ref_m_s)
+                        sp = np.minimum(np.maximum(v[hi], lim.v_min_m_s), prm.v_ref_m_s)
                         p_nav[hi] = (sp / ds)[:, None] * to_s
                     else:
                         p_nav[hi] = 0.0
@@ -592,12 +598,12 @@ class GuidanceLaw:
             force = mag[:, None] * nhat
             if ltm_apf:
                 nr = mode[pi] == esc.MODE_NR
-                if np.any(nr):
+                if (nr).any():
                     dg = goals[pi] - centre[pairs.o]
                     zg = np.sqrt(dg[:, 0] ** 2 + dg[:, 1] ** 2)
                     nr &= (zg > dl) & (zg <= dl + prm.rho0_m)
-                    if np.any(nr):
-                        k = np.flatnonzero(nr)
+                    if (nr).any():
+                        k = _nz(nr)
                         eg = to_goal[pi[k]] / np.maximum(dist_goal[pi[k]], 1e-9)[:, None]
                         force[k] = esc.nr_projection(force[k], eg)
             # E1 extension (departure from the spec): through a passage that Algorithm 2
@@ -606,8 +612,8 @@ class GuidanceLaw:
             # two walls' summed push-back makes a local minimum at the mouth of every gap
             # (seen in random fields: a UAV circling in front of a 1.5 m gap).
             through = (pairs.o == gap_bounds[pi, 0]) | (pairs.o == gap_bounds[pi, 1])
-            if np.any(through):
-                k = np.flatnonzero(through)
+            if (through).any():
+                k = _nz(through)
                 to_s = subgoal[pi[k]] - q[pi[k]]
                 es = to_s / np.maximum(np.sqrt(np.sum(to_s * to_s, axis=1)), 1e-9)[:, None]
                 force[k] = esc.nr_projection(force[k], es)
@@ -641,13 +647,14 @@ class GuidanceLaw:
 
         u = u_alpha + u_beta + u_gamma
         u = np.where(ctrl[:, None], u, 0.0)
-        u = np.clip(
-            np.nan_to_num(u, nan=0.0, posinf=U_ABS_MAX, neginf=-U_ABS_MAX), -U_ABS_MAX, U_ABS_MAX
+        u = np.minimum(
+            np.maximum(np.nan_to_num(u, nan=0.0, posinf=U_ABS_MAX, neginf=-U_ABS_MAX), -U_ABS_MAX),
+            U_ABS_MAX,
         )
 
         # kinematics (eqs 16-19)
         if self.plant == Plant.FW:
-            v_eff = np.clip(v, lim.v_min_m_s, lim.v_max_m_s)
+            v_eff = np.minimum(np.maximum(v, lim.v_min_m_s), lim.v_max_m_s)
             n_v, n_psi = accel_to_overload(u, psi, v_eff)
             n_v, n_psi = saturate(n_v, n_psi, v_eff, lim)
             if gamma_stopped:
@@ -666,14 +673,18 @@ class GuidanceLaw:
                 self._speed_gain,
             )
             heading = np.where(ctrl, fw_sp.heading_rad, psi)
-            speed = np.where(ctrl, fw_sp.speed_m_s, np.clip(v, lim.v_min_m_s, lim.v_max_m_s))
+            speed = np.where(
+                ctrl, fw_sp.speed_m_s, np.minimum(np.maximum(v, lim.v_min_m_s), lim.v_max_m_s)
+            )
             setpoint = Setpoint(heading, speed, fw_sp.altitude_m)
         else:
             norm = np.sqrt(np.sum(u * u, axis=1))
             u = u * np.minimum(1.0, lim.a_di_m_s2 / np.maximum(norm, 1e-12))[:, None]
             p_next = p + u * self.control_dt_s
             heading = np.where(ctrl, np.arctan2(p_next[:, 1], p_next[:, 0]), psi)
-            speed = np.clip(np.sqrt(np.sum(p_next * p_next, axis=1)), 0.0, lim.v_max_m_s)
+            speed = np.minimum(
+                np.maximum(np.sqrt(np.sum(p_next * p_next, axis=1)), 0.0), lim.v_max_m_s
+            )
             setpoint = Setpoint(heading, speed, np.full(n, self.altitude_m))
 
         new_state = LawState(
@@ -702,7 +713,7 @@ class GuidanceLaw:
         diag = Diagnostics(
             p=ltm.p,
             p_filtered=p_f,
-            weights=np.stack((w1, w2, w3), axis=1),
+            weights=np.column_stack((w1, w2, w3)),
             escape_mode=mode,
             episode=episode,
             stuck=stuck,
@@ -750,7 +761,7 @@ class GuidanceLaw:
         cand = find(rows, 0.5 * math.pi)
         chosen, chosen_side = avs.select(cand, n, psi, psi_ref, side, prm.tie_tolerance)
         retry = rows & (chosen < 0)
-        if np.any(retry):
+        if (retry).any():
             back = find(retry, math.pi)
             ch2, cs2 = avs.select(back, n, psi, psi_ref, side, prm.tie_tolerance)
             off = cand.aircraft.shape[0]

@@ -44,7 +44,7 @@ def h_matrix(psi: FloatArray, v: FloatArray) -> FloatArray:
 def h_inverse(psi: FloatArray, v: FloatArray) -> FloatArray:
     """Eq 16: H^-1 = [[cos psi, sin psi], [-sin psi / v, cos psi / v]] (det H = v)."""
     v = np.asarray(v, dtype=np.float64)
-    if np.any(~np.isfinite(v)) or np.any(v <= 0.0):
+    if (~np.isfinite(v)).any() or (v <= 0.0).any():
         raise ValueError("h_inverse: H is singular unless every speed v > 0 (det H = v)")
     c, s = np.cos(psi), np.sin(psi)
     return np.stack((np.stack((c, s), axis=-1), np.stack((-s / v, c / v), axis=-1)), axis=-2)
@@ -55,9 +55,9 @@ def accel_to_overload(
 ) -> tuple[FloatArray, FloatArray]:
     """Eq 16: n_v = u . (cos psi, sin psi), n_psi = (-u_x sin psi + u_y cos psi) / v (D21)."""
     v = np.asarray(v, dtype=np.float64)
-    if np.any(~np.isfinite(v)) or np.any(v <= 0.0):
+    if (~np.isfinite(v)).any() or (v <= 0.0).any():
         raise ValueError("accel_to_overload: every speed v must be finite and > 0 (det H = v)")
-    if not np.all(np.isfinite(u)):
+    if not (np.isfinite(u)).all():
         raise ValueError("accel_to_overload: u must be finite")
     c, s = np.cos(psi), np.sin(psi)
     n_v = u[:, 0] * c + u[:, 1] * s
@@ -82,9 +82,9 @@ def saturate(
     n_v: FloatArray, n_psi: FloatArray, v: FloatArray, limits: Limits
 ) -> tuple[FloatArray, FloatArray]:
     """Eq 18: |n_v| <= a_t,max, |n_psi| <= omega_lim(v) (v_min <= v <= v_max: the speed clip)."""
-    n_v = np.clip(n_v, -limits.a_t_max_m_s2, limits.a_t_max_m_s2)
+    n_v = np.minimum(np.maximum(n_v, -limits.a_t_max_m_s2), limits.a_t_max_m_s2)
     w = turn_rate_limit(v, limits)
-    return n_v, np.clip(n_psi, -w, w)
+    return n_v, np.minimum(np.maximum(n_psi, -w), w)
 
 
 def fw_derivative(
@@ -104,7 +104,7 @@ def fw_euler_step(
     dt: float,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Spec 1.7 FW step: v <- clip(v + n_v dt), psi <- wrap(psi + n_psi dt), q += v e(psi) dt."""
-    v_new = np.clip(v + n_v * dt, limits.v_min_m_s, limits.v_max_m_s)
+    v_new = np.minimum(np.maximum(v + n_v * dt, limits.v_min_m_s), limits.v_max_m_s)
     psi_new = wrap(psi + n_psi * dt)
     return q + velocity(psi_new, v_new) * dt, psi_new, v_new
 
@@ -146,5 +146,7 @@ def setpoint_from_overload(
 ) -> Setpoint:
     """Eqs 16-18 as a setpoint: heading = psi + n_psi T / gain, speed = v + n_v T / gain."""
     heading = wrap(psi + n_psi * (control_dt_s / heading_gain))
-    speed = np.clip(v + n_v * (control_dt_s / speed_gain), limits.v_min_m_s, limits.v_max_m_s)
+    speed = np.minimum(
+        np.maximum(v + n_v * (control_dt_s / speed_gain), limits.v_min_m_s), limits.v_max_m_s
+    )
     return Setpoint(heading, speed, np.full(psi.shape[0], float(altitude_m)))

@@ -15,6 +15,12 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+
+def _nz(mask: NDArray[np.bool_]) -> NDArray[np.intp]:
+    """Indices of the true entries (np.flatnonzero without its ravel)."""
+    return np.nonzero(mask)[0]
+
+
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 BoolArray = NDArray[np.bool_]
@@ -46,7 +52,7 @@ def _check_points(q: FloatArray, name: str) -> FloatArray:
     arr = np.asarray(q, dtype=np.float64)
     if arr.ndim != 2 or arr.shape[1] != 2:
         raise ValueError(f"{name} must have shape (n, 2), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not (np.isfinite(arr)).all():
         raise ValueError(f"{name} must be finite")
     return arr
 
@@ -108,7 +114,7 @@ def _groups(i_sorted: IntArray) -> tuple[IntArray, IntArray, IntArray]:
     change = np.empty(k, dtype=bool)
     change[0] = True
     np.not_equal(i_sorted[1:], i_sorted[:-1], out=change[1:])
-    first = np.flatnonzero(change)
+    first = _nz(change)
     last = np.empty_like(first)
     last[:-1] = first[1:] - 1
     last[-1] = k - 1
@@ -155,7 +161,7 @@ def max_free_sector(i: IntArray, lo: FloatArray, width: FloatArray, n: int) -> F
     gap_begin = np.where(is_last, ends, gap_begin)
     best = np.lexsort((gap, run))[last]
     ids = i_s[first]
-    angle[ids] = np.clip(gap[best], 0.0, TWO_PI)
+    angle[ids] = np.minimum(np.maximum(gap[best], 0.0), TWO_PI)
     a_idx[ids] = order[gap_a[best]]
     b_idx[ids] = order[gap_b[best]]
     start[ids] = np.mod(gap_begin[best], TWO_PI)
@@ -177,15 +183,15 @@ def distance_to_gap(
     n = q.shape[0]
     dr = np.full(n, dr_max_m)
     has = sector.a >= 0
-    if not np.any(has):
+    if not (has).any():
         return dr
-    idx = np.flatnonzero(has)
+    idx = _nz(has)
     pa, pb = sector.a[idx], sector.b[idx]
     za = pairs.z[pa]
     ca, cb = centre[pairs.o[pa]], centre[pairs.o[pb]]
     qi = q[idx]
     seg = cb - ca
-    h = np.stack((np.cos(heading[idx]), np.sin(heading[idx])), axis=1)
+    h = np.column_stack((np.cos(heading[idx]), np.sin(heading[idx])))
     w = ca - qi
     # ray q + t h meets ca + s seg: solve [h, -seg] [t, s]^T = w
     den = h[:, 0] * (-seg[:, 1]) - h[:, 1] * (-seg[:, 0])
@@ -194,14 +200,14 @@ def distance_to_gap(
     s = (h[:, 0] * w[:, 1] - h[:, 1] * w[:, 0]) / safe
     hit = (np.abs(den) > 1e-12) & (t >= 0.0) & (s >= 0.0) & (s <= 1.0)
     seg2 = np.maximum(seg[:, 0] ** 2 + seg[:, 1] ** 2, 1e-24)
-    s_foot = np.clip(-(w[:, 0] * seg[:, 0] + w[:, 1] * seg[:, 1]) / seg2, 0.0, 1.0)
+    s_foot = np.minimum(np.maximum(-(w[:, 0] * seg[:, 0] + w[:, 1] * seg[:, 1]) / seg2, 0.0), 1.0)
     foot = ca + s_foot[:, None] * seg - qi
     d_foot = np.sqrt(foot[:, 0] ** 2 + foot[:, 1] ** 2)
     d_ray = np.abs(t)  # |h| = 1
     value = np.where(hit, d_ray, d_foot)
     same = pairs.o[pa] == pairs.o[pb]
     value = np.where(same, za, value)
-    dr[idx] = np.clip(value, 0.0, dr_max_m)
+    dr[idx] = np.minimum(np.maximum(value, 0.0), dr_max_m)
     return dr
 
 
@@ -218,9 +224,9 @@ def transmission(
 
     normalize=False restores eq 7 as printed, P = (A/2pi) exp(delta dr) (spec D6).
     """
-    dr = np.clip(delta_r, 0.0, dr_max_m)
+    dr = np.minimum(np.maximum(delta_r, 0.0), dr_max_m)
     xi = np.exp(-delta * (dr_max_m - dr)) if normalize else np.exp(delta * dr)
-    p = np.clip(angle, 0.0, TWO_PI) / TWO_PI * xi
+    p = np.minimum(np.maximum(angle, 0.0), TWO_PI) / TWO_PI * xi
     p = np.where(n_detected == 0, 1.0, p)
     return np.where(collided, 0.0, p)
 
