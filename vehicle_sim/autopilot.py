@@ -100,6 +100,8 @@ ArduPlane flavour (ArduPlane/GCS_Mavlink.cpp, mode.h)
     HEADING_TYPE_HEADING (1); ACCEPTED: the aircraft holds that course.
   Speed/altitude without a heading keep loitering at that speed/altitude.
 * DO_REPOSITION (192), COMMAND_INT or LONG: switches to GUIDED and loiters at the point.
+* DO_CHANGE_SPEED (178), airspeed type: (0, AIRSPEED_MAX) accepted (clamped up to
+  AIRSPEED_MIN), -2 restores AIRSPEED_CRUISE, otherwise FAILED (Plane::do_change_speed).
 * GCS failsafe: with FS_GCS_ENABL != 0, once a HEARTBEAT from SYSID_MYGCS (default 255) has
   been seen, no such heartbeat for FS_LONG_TIMEOUT s (default 5) -> long failsafe action
   FS_LONG_ACTN: 0 Continue (GUIDED/AUTO/LOITER continue; other modes RTL), 1 RTL, 2 Glide
@@ -884,10 +886,17 @@ class ArduPlaneAutopilot(Autopilot):
                 self.table.alt[self.i] = p[6] if rel else p[6] - self.geo.alt0_m
             return MAV_RESULT_ACCEPTED
         if cmd == mav_common.MAV_CMD_DO_CHANGE_SPEED:
-            if p[1] > 0 and not self.on_ground:
-                if p[1] > self.params["AIRSPEED_MAX"] or p[1] < self.params["AIRSPEED_MIN"]:
-                    return MAV_RESULT_FAILED
-                self.table.speed[self.i] = p[1]
+            # Plane::do_change_speed: airspeed in (0, AIRSPEED_MAX) is clamped up to
+            # AIRSPEED_MIN and accepted, -2 restores the cruise speed, anything else FAILED
+            if int(p[0]) != 0:
+                return MAV_RESULT_FAILED  # the sim models airspeed only
+            if p[1] == -2.0:
+                self.table.speed[self.i] = self.trim_speed()
+                return MAV_RESULT_ACCEPTED
+            if not 0.0 < p[1] < self.params["AIRSPEED_MAX"]:
+                return MAV_RESULT_FAILED
+            if not self.on_ground:
+                self.table.speed[self.i] = max(p[1], self.params["AIRSPEED_MIN"])
             return MAV_RESULT_ACCEPTED
         if cmd == mav_common.MAV_CMD_NAV_TAKEOFF:
             if not (self.armed and self.on_ground):
