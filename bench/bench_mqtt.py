@@ -256,7 +256,7 @@ async def part1(port: int, seconds: float, repeat: int) -> list[dict[str, Any]]:
                     "obs": res["obs"],
                     "delivered_per_s": got["n"] / got["seconds"],
                     "lat": got["lat"],
-                    "published": stats.states_published if stats else 0,
+                    "published_per_s": (stats.states_published / seconds) if stats else 0.0,
                     "cpu": res["cpu"],
                     "encode": timed.times,
                 }
@@ -325,7 +325,8 @@ def report(rows1: list[dict[str, Any]], rows2: list[dict[str, Any]], argv: list[
         f"Command: `.venv/bin/python bench/bench_mqtt.py {' '.join(argv)}`; Python "
         f"{platform.python_version()}, {os.cpu_count()} CPUs, uvloop, mosquitto "
         f"(Debian package), load average {load:.2f} at the end"
-        + (" (other helpers' work was loading the machine)" if load > 0.5 else ""),
+        + (" (other helpers' work was loading the machine)" if load > 0.5 else "")
+        + (f"; the benchmark ran at nice {os.nice(0)}" if os.nice(0) else ""),
         "",
         f"One state message for 100 aircraft: {len(payload):,} bytes, encoded in "
         f"{enc_us:.0f} us (json, in the bridge's task, not in the tick).",
@@ -333,9 +334,9 @@ def report(rows1: list[dict[str, Any]], rows2: list[dict[str, Any]], argv: list[
         "### 100 aircraft: tick loop with representative work (see the script), pooled over "
         "the repetitions",
         "",
-        "| config | tick loop | ticks | tick latency p50 / p99 / max (ms) | observer calls "
-        "p50 / p99 (us) | process CPU | state msgs/s delivered | delivery latency p50 / p99 "
-        "(ms) |",
+        "| config | tick loop | ticks | tick latency p50 / p95 / p99 / max (ms) | observer calls "
+        "p50 / p99 (us) | process CPU | state msgs/s published / delivered | delivery latency "
+        "p50 / p99 (ms) |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name in dict.fromkeys(r["config"] for r in rows1):
@@ -346,9 +347,15 @@ def report(rows1: list[dict[str, Any]], rows2: list[dict[str, Any]], argv: list[
         rate = statistics.median(r["delivered_per_s"] for r in rs)
         out.append(
             f"| {name} | {rs[0]['tick_hz']:g} Hz | {len(tick)} | {ms(pct(tick, 0.5))} / "
-            f"{ms(pct(tick, 0.99))} / {ms(max(tick))} | {pct(obs, 0.5) * 1e6:.1f} / "
+            f"{ms(pct(tick, 0.95))} / {ms(pct(tick, 0.99))} / {ms(max(tick))} | "
+            f"{pct(obs, 0.5) * 1e6:.1f} / "
             f"{pct(obs, 0.99) * 1e6:.1f} | {statistics.median(r['cpu'] for r in rs):.1%} | "
-            + (f"{rate:.1f} ({rate * 100:,.0f} aircraft states/s)" if lat else "-")
+            + (
+                f"{statistics.median(r['published_per_s'] for r in rs):.1f} / {rate:.1f} "
+                f"({rate * 100:,.0f} aircraft states/s)"
+                if lat
+                else "-"
+            )
             + " | "
             + (f"{ms(pct(lat, 0.5))} / {ms(pct(lat, 0.99))}" if lat else "-")
             + " |"
@@ -356,12 +363,22 @@ def report(rows1: list[dict[str, Any]], rows2: list[dict[str, Any]], argv: list[
     base = [x for r in rows1 if r["config"] == "none" for x in r["tick"]]
     b10 = [x for r in rows1 if r["config"] == "bridge, state 10 Hz" for x in r["tick"]]
     enc = [x for r in rows1 if r["config"] == "bridge, state 10 Hz" for x in r["encode"]]
+    none_blocks = [r for r in rows1 if r["config"] == "none"]
+    b10_blocks = [r for r in rows1 if r["config"] == "bridge, state 10 Hz"]
+    pair_d = [
+        pct(b["tick"], 0.99) - pct(a["tick"], 0.99)
+        for a, b in zip(none_blocks, b10_blocks, strict=True)
+    ]
     out += [
         "",
         f"- p99 tick latency with the bridge at 10 Hz minus without: "
         f"{ms(pct(b10, 0.99) - pct(base, 0.99))} ms (requirement: <= 1 ms); blocks of "
         f"{len(rows1[0]['tick']) / rows1[0]['tick_hz']:g} s alternating, so both saw the same "
-        "load from the rest of the machine.",
+        "load from the rest of the machine. Per pair of adjacent blocks: "
+        + ", ".join(ms(d) for d in pair_d)
+        + f" ms (median {ms(statistics.median(pair_d))} ms). Ticks of 20-80 ms occur "
+        "without the bridge too (other processes on the 2 cores; not garbage collection: "
+        "they remain with gc disabled), and they decide p99 over a few hundred ticks.",
         f"- The bridge's longest synchronous step, the state encoder timed in place: p50 "
         f"{ms(pct(enc, 0.5))} ms, p99 {ms(pct(enc, 0.99))} ms, max {ms(max(enc))} ms "
         f"({len(enc)} messages): the most a publication can delay a tick that falls due "
@@ -396,7 +413,16 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--flights", type=int, default=2)
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument(
+        "--nice",
+        type=int,
+        default=0,
+        help="os.nice() increment (negative needs root): keeps other work on a shared "
+        "machine from dominating the p99 figures",
+    )
     args = ap.parse_args()
+    if args.nice:
+        os.nice(args.nice)
     try:
         import uvloop
 

@@ -260,3 +260,30 @@ def flight_bridge(service: Any) -> Any:
 
     (bridge,) = [o for o in service.observers if isinstance(o, MqttBridge)]
     return bridge
+
+
+async def test_fly_with_a_wrong_password_stops_at_start(
+    tmp_path, broker_class, monkeypatch
+) -> None:
+    if broker_class.kind_available() != "mosquitto":
+        pytest.skip("password files are mosquitto's (mosquitto_passwd)")
+    from guidance.bridge import BrokerAuthError
+    from guidance.fly import fly
+
+    b = broker_class(tmp_path / "auth", passwords={"gcs": "right"})
+    b.start()
+    try:
+        data = yaml.safe_load(FIG8.read_text())
+        data["bridge"] = {
+            "mqtt": {"url": b.url, "username": "gcs", "password_env": "LTM_TEST_MQTT_PW"}
+        }
+        path = tmp_path / "mission.yaml"
+        path.write_text(yaml.safe_dump(data, sort_keys=False))
+        monkeypatch.setenv("LTM_TEST_MQTT_PW", "wrong")
+        t0 = time.monotonic()
+        with pytest.raises(BrokerAuthError) as err:
+            await fly(path, sim=True, speed=SPEED, live=False, handle_signals=False)
+        assert time.monotonic() - t0 < 10.0
+        assert b.url in str(err.value)
+    finally:
+        b.stop()
