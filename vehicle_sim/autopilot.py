@@ -276,32 +276,45 @@ class ParamTable:
 EventSink = Callable[[str, str], None]  # (kind, text)
 
 
+_WGS84_A_M = 6378137.0
+_WGS84_E2 = (1.0 / 298.257223563) * (2.0 - 1.0 / 298.257223563)
+
+
 @dataclass
 class AircraftGeo:
-    """Local ENU <-> geodetic around the mission origin (equirectangular, PX4's R_earth)."""
+    """Local ENU <-> geodetic around the mission origin: equirectangular with WGS84 radii.
+
+    The simulator's lat/lon is what a real GNSS receiver would report, so it uses the WGS84
+    meridian and prime-vertical radii at the origin (not PX4's spherical R_earth, which is
+    0.3 % off in the east scale at mid latitudes): a ground station that converts correctly
+    (guidance.geo.LocalFrame, the same map) then recovers the truth to float precision.
+    """
 
     lat0_deg: float
     lon0_deg: float
     alt0_m: float
-    R: float = 6371000.0
-    _coslat: float = field(init=False)
+    _m_lat: float = field(init=False)  # metres per radian of latitude
+    _m_lon: float = field(init=False)  # metres per radian of longitude
 
     def __post_init__(self) -> None:
-        self._coslat = math.cos(math.radians(self.lat0_deg))
+        s = math.sin(math.radians(self.lat0_deg))
+        w = math.sqrt(1.0 - _WGS84_E2 * s * s)
+        self._m_lat = _WGS84_A_M * (1.0 - _WGS84_E2) / (w * w * w) + self.alt0_m
+        self._m_lon = (_WGS84_A_M / w + self.alt0_m) * math.cos(math.radians(self.lat0_deg))
 
     def to_local(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
-        x = math.radians(lon_deg - self.lon0_deg) * self.R * self._coslat
-        y = math.radians(lat_deg - self.lat0_deg) * self.R
+        x = math.radians(lon_deg - self.lon0_deg) * self._m_lon
+        y = math.radians(lat_deg - self.lat0_deg) * self._m_lat
         return x, y
 
     def to_geo_scalar(self, x: float, y: float) -> tuple[float, float]:
-        lat = self.lat0_deg + math.degrees(y / self.R)
-        lon = self.lon0_deg + math.degrees(x / (self.R * self._coslat))
+        lat = self.lat0_deg + math.degrees(y / self._m_lat)
+        lon = self.lon0_deg + math.degrees(x / self._m_lon)
         return lat, lon
 
     def to_geo(self, x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
-        lat = self.lat0_deg + np.degrees(y / self.R)
-        lon = self.lon0_deg + np.degrees(x / (self.R * self._coslat))
+        lat = self.lat0_deg + np.degrees(y / self._m_lat)
+        lon = self.lon0_deg + np.degrees(x / self._m_lon)
         return lat, lon
 
 

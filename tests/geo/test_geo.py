@@ -186,20 +186,21 @@ def test_scaled_integer_helpers() -> None:
         geo.m_s_to_cm_s(400.0)
 
 
-def test_sphere_frame_matches_vehicle_sim_map() -> None:
-    """radius_m=6371000 reproduces vehicle_sim's AircraftGeo (PX4's R_earth) exactly."""
+def test_default_frame_matches_vehicle_sim_map() -> None:
+    """The default WGS84 frame reproduces vehicle_sim's AircraftGeo (the simulated GNSS)."""
     from vehicle_sim.autopilot import AircraftGeo
 
     sim = AircraftGeo(47.397742, 8.545594, 488.0)
-    f = LocalFrame(47.397742, 8.545594, 488.0, radius_m=6371000.0)
+    f = LocalFrame(47.397742, 8.545594, 488.0)
     rng = np.random.default_rng(3)
     x, y = rng.uniform(-50, 50, 100), rng.uniform(-50, 50, 100)
     lat_s, lon_s = sim.to_geo(x, y)
     lat_f, lon_f = f.to_geodetic(x, y)
     np.testing.assert_allclose(lat_f, lat_s, rtol=0, atol=1e-12)
     np.testing.assert_allclose(lon_f, lon_s, rtol=0, atol=1e-12)
-    # and the default WGS84 frame differs from it by its east scale, ~0.29 % at this latitude
-    xw, _ = ZURICH.to_enu(lat_s, lon_s)
-    assert np.max(np.abs(xw - x)) == pytest.approx(0.0029 * np.max(np.abs(x)), rel=0.05)
+    # a spherical frame (PX4's R_earth) differs from it by its east scale, ~0.29 % here
+    sphere = LocalFrame(47.397742, 8.545594, 488.0, radius_m=6371000.0)
+    xs, _ = sphere.to_enu(lat_s, lon_s)
+    assert np.max(np.abs(xs - x)) == pytest.approx(0.0029 * np.max(np.abs(x)), rel=0.05)
     with pytest.raises(ValueError, match="radius_m"):
         LocalFrame(0.0, 0.0, radius_m=-1.0)
