@@ -180,6 +180,7 @@ class Slot:
     task: asyncio.Task[None] | None = None
     error: BaseException | None = None
     guided_since_wall: float | None = None
+    arrived_t: float = math.nan  # mission time of its first arrival (D22)
     final_task: asyncio.Task[bool] | None = None
 
 
@@ -250,6 +251,11 @@ class Law:
         self.state, out = self.impl.tick(self.state, q, psi, v, obstacles, t, active=active)
         self.q_gamma = np.asarray(out.diagnostics.q_gamma, dtype=np.float64)
         return out
+
+    def clear_arrivals(self) -> None:
+        """Forget the core's arrival latch (station keeping; see FormationService._tick)."""
+        n = self.state.arrived.shape[0]
+        self.state = replace(self.state, arrived=np.zeros(n, dtype=bool))
 
     def set_formation(self, formation: Formation, reset_arrival: bool) -> None:
         self.impl = self.impl.with_formation(formation)
@@ -812,10 +818,14 @@ class FormationService:
                 self._arrived[k] = True
                 if s.phase is Phase.FORMATION:
                     # core: an arrived aircraft gets no more commands; the service hands it
-                    # to the mission's final action (loiter at its slot, or return)
+                    # to the mission's final action now, around its own spread-out centre
+                    # (see `slot_loiter_centres`), and it leaves the setpoint stream
                     self._set_phase(s, Phase.ARRIVED)
+                    s.arrived_t = self.t_s
+                    centres = self.slot_loiter_centres()
+                    c = centres[s.index] if centres is not None else None
                     s.final_task = asyncio.create_task(
-                        self._final_action(s), name=f"arrived-{s.cfg.id}"
+                        self._final_action_ok(s, c), name=f"arrived-{s.cfg.id}"
                     )
         self._record(q, psi, v, heading, speed)
         self._publish(q, psi, v)
@@ -826,47 +836,84 @@ class FormationService:
             return "arrived"
         return None
 
-    def loiter_centres(self) -> FloatArray | None:
-        """Where arrived aircraft loiter (ENU), or None: loiter where they are.
+    def slot_loiter_centres(self) -> FloatArray | None:
+        """Where an aircraft that reached its slot loiters (ENU), or None: where it is.
 
-        With a known loiter radius r, circles around the slots themselves would touch when
-        slots are closer than 2 r + margins (the paper's slots are 1.5 m apart, the tightest
-        circle 0.75 m): the slots are spread about the target by the smallest factor that
-        keeps the circles apart by twice the collision distance plus 0.2 m.
+        Circles around the slots themselves would touch when slots are closer than 2 r +
+        margins (the paper's are 1.5 m apart, the tightest circle 0.75 m) and would cross
+        the slots of those still arriving. The slots are spread about the target by the
+        smallest factor k >= 1 that keeps every circle 2 d_coll + 0.2 m clear of every
+        other circle and of every other aircraft's slot.
         """
         r = self.config.loiter_radius_m
         if r is None:
             return None
         f = self.formation
-        goals = f.target[None, :] + np.asarray(f.eps)
+        eps = np.asarray(f.eps)
+        goals = f.target[None, :] + eps
         n = goals.shape[0]
         if n < 2:
             return goals
-        d = np.hypot(*(goals[:, None, :] - goals[None, :, :]).transpose(2, 0, 1))
-        d_min = float(np.min(d[np.triu_indices(n, 1)]))
-        need = 2.0 * r + 2.0 * self.scenario.params.d_coll_u_m + 0.2
-        k = max(1.0, need / max(d_min, 1e-6))
-        return f.target[None, :] + k * np.asarray(f.eps)
+        margin = 2.0 * self.scenario.params.d_coll_u_m + 0.2
+        off = ~np.eye(n, dtype=bool)
+        c = goals
+        for k in np.arange(1.0, 6.0001, 0.05):
+            c = f.target[None, :] + k * eps
+            dcc = np.hypot(*(c[:, None, :] - c[None, :, :]).transpose(2, 0, 1))
+            dcg = np.hypot(*(c[:, None, :] - goals[None, :, :]).transpose(2, 0, 1))
+            if np.all(dcc[off] >= 2.0 * r + margin) and np.all(dcg[off] >= r + margin):
+                break
+        return c
 
-    async def _final_action(self, s: Slot) -> bool:
-        """An arrived aircraft: loiter (at its spread-out centre when known) or return."""
+    async def _final_action_ok(self, s: Slot, centre: FloatArray | None) -> bool:
         try:
-            if self.config.final_action == "return":
-                await s.proxy.return_home()
-                return True
-            centres = self.loiter_centres()
-            if centres is None:
-                await s.proxy.loiter()
-                return True
-            c = centres[s.index]
-            lat, lon = self.frame.to_geodetic(c[0], c[1])
+            await self._final_action(s, centre)
+            return True
+        except (LinkError, GuidanceError) as exc:
+            log.error("%s: final action not confirmed: %s", s.cfg.id, exc)
+            return False
+
+    def loiter_centres(
+        self, q: FloatArray, psi: FloatArray, present: NDArray[np.bool_]
+    ) -> FloatArray | None:
+        """Where aircraft still flying loiter when the fleet is handed back (ENU), or None.
+
+        With a known loiter radius r, circles around the aircraft's own positions would
+        touch when they fly closer than 2 r + margins (the paper's slots are 1.5 m apart,
+        the tightest circle 0.75 m). The fleet's positions are spread about their centroid
+        by the smallest factor k >= 1 that keeps the circles 2 d_coll + 0.2 m apart, and
+        moved ahead along the fleet's mean heading, so every aircraft flies on and outward
+        (an affine spread: no two paths cross) instead of turning back through the others.
+        """
+        r = self.config.loiter_radius_m
+        if r is None or not present.any():
+            return None
+        idx = np.flatnonzero(present)
+        m = np.mean(q[idx], axis=0)
+        u = np.array([np.mean(np.cos(psi[idx])), np.mean(np.sin(psi[idx]))])
+        nu = float(np.hypot(*u))
+        u = u / nu if nu > 1e-6 else np.array([1.0, 0.0])
+        rel = q - m[None, :]
+        margin = 2.0 * self.scenario.params.d_coll_u_m + 0.2
+        k = 1.0
+        if idx.size > 1:
+            d = np.hypot(*(q[idx][:, None, :] - q[idx][None, :, :]).transpose(2, 0, 1))
+            d_min = float(np.min(d[np.triu_indices(idx.size, 1)]))
+            k = max(1.0, (2.0 * r + margin) / max(d_min, 0.05))
+        centres: FloatArray = m[None, :] + k * rel + (2.0 * r + margin) * u[None, :]
+        return centres
+
+    async def _final_action(self, s: Slot, centre: FloatArray | None) -> None:
+        """The mission's final action for one aircraft: loiter (at `centre`) or return."""
+        if self.config.final_action == "return":
+            await s.proxy.return_home()
+        elif centre is None:
+            await s.proxy.loiter()
+        else:
+            lat, lon = self.frame.to_geodetic(centre[0], centre[1])
             await s.proxy.loiter_at(
                 float(lat), float(lon), self.config.origin_alt_m + self.scenario.altitude_m
             )
-            return True
-        except LinkError as exc:
-            log.error("%s: final action not confirmed: %s", s.cfg.id, exc)
-            return False
 
     def _absorb_events(self, out: Any) -> None:
         for ev in getattr(out, "events", ()) or ():
@@ -1080,24 +1127,26 @@ class FormationService:
             for s in self.slots
             if s.proxy.adapter is not None and s.phase is not Phase.HANDED_BACK
         ]
+        centres = None
+        with contextlib.suppress(Exception):  # a spread needs positions; else loiter in place
+            q, psi, _, ok = self._fleet_arrays(time.monotonic(), count=False)
+            flying = np.array([s.phase not in (Phase.LOST, Phase.ARRIVED) for s in self.slots]) & ok
+            centres = self.loiter_centres(q, psi, flying)
 
         async def one(s: Slot) -> None:
-            p = s.proxy
             if s.phase is Phase.ARRIVED:
-                # already given its final action at its slot; confirm (or retry) that one
                 ok = False
                 if s.final_task is not None:
                     with contextlib.suppress(asyncio.CancelledError):
                         ok = await s.final_task
                 if not ok:
-                    ok = await self._final_action(s)
+                    sc = self.slot_loiter_centres()
+                    ok = await self._final_action_ok(s, sc[s.index] if sc is not None else None)
                 self._set_phase(s, Phase.HANDED_BACK if ok else Phase.LOST)
                 return
+            c = centres[s.index] if centres is not None and s.phase is not Phase.LOST else None
             try:
-                if self.config.final_action == "return":
-                    await p.return_home()
-                else:
-                    await p.loiter()
+                await self._final_action(s, c)
                 self._set_phase(s, Phase.HANDED_BACK)
             except (LinkError, GuidanceError) as exc:
                 log.error("%s: final action not confirmed: %s", s.cfg.id, exc)

@@ -22,8 +22,9 @@ from guidance.service import FlightResult, FormationService, ServiceConfig
 
 ROOT = Path(__file__).resolve().parents[2]
 MISSIONS = ROOT / "missions"
-SPEED = 5.0  # accelerated time: 5 vehicle seconds per wall second (keeps the loop on time
-# on a loaded 2-core machine; speed 10 was measured to miss ticks there)
+SPEED = 3.0  # accelerated time: 3 vehicle seconds per wall second. The simulator shares the
+# test's event loop (and a loaded 2-core machine); at 10 the loop was measured to miss ticks
+# and the flown paths drift from the offline ones (a latency of 1 ms wall is 10 ms of flight)
 
 
 @dataclasses.dataclass
@@ -82,3 +83,12 @@ async def fly_sim(
 @pytest.fixture
 def missions_dir() -> Path:
     return MISSIONS
+
+
+FlySim = Callable[..., Awaitable[Flight]]
+
+
+@pytest.fixture
+def fly() -> FlySim:
+    """`await fly(mission_file, flavour, **options)` -> Flight (see `fly_sim`)."""
+    return fly_sim

@@ -1,0 +1,103 @@
+"""The paper's fixed-wing missions flown over MAVLink (real UDP) against vehicle_sim, in both
+autopilot flavours, judged from the simulator's ground truth by the spec's section 6 criteria.
+
+The trajectory judged is the simulator's truth sampled at every control tick, from the start
+of formation flight to half a second after the last aircraft reached its slot; the
+simulator's own collision log is checked as well (it sees every physics step).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from guidance.events import Phase
+
+M_S = 0.25  # LawParams.m_s_m: safety margin (c_min >= m_s)
+D_COLL = 0.2  # LawParams.d_coll_u_m (s_min >= d_coll_u)
+
+
+# Arrival is the law's decision on measured positions (GLOBAL_POSITION_INT: 1e-7 deg, about
+# 1 cm, plus up to one telemetry period of dead reckoning); the truth must confirm it within
+# this allowance of r_goal (a tangential pass at 0.50 m can read 0.49 m on the wire).
+ARRIVAL_ALLOWANCE_M = 0.05
+
+
+def truth_arrivals(flight: Any) -> np.ndarray:
+    """First time each aircraft's TRUE position came within r_goal + allowance of its slot."""
+    tr = flight.result.trajectory
+    f = flight.config.scenario.formation
+    r = flight.config.scenario.params.r_goal_m + ARRIVAL_ALLOWANCE_M
+    d = np.hypot(*(tr.q - f.goals[None, :, :]).transpose(2, 0, 1))  # (T, N)
+    inside = d <= r
+    first = np.where(inside.any(axis=0), tr.t[np.argmax(inside, axis=0)], np.inf)
+    return first
+
+
+def formation_error_8s(flight: Any, arrivals: np.ndarray) -> float:
+    """Eq. (23) at 8 s, each aircraft taken at min(8 s, its arrival): the offline runner
+    freezes an arrived aircraft at its slot, a fixed-wing aircraft over MAVLink is handed
+    to a loiter away from it, which eq. 23 would read as formation error."""
+    tr = flight.result.trajectory
+    f = flight.config.scenario.formation
+    k = np.searchsorted(tr.t, np.minimum(8.0, arrivals))
+    k = np.minimum(k, tr.t.shape[0] - 1)
+    q = tr.q[k, np.arange(tr.n)]  # (N, 2)
+    lead = f.leader
+    d = q - q[lead] - f.eps
+    d[lead] = 0.0
+    return float(np.max(np.hypot(d[:, 0], d[:, 1])))
+
+
+# (mission file, acceptance): spec section 6, FW-m lines
+CASES = {
+    "S0": ("paper-fig7-formation.yaml", {"arrive_by": 10.0, "s_min": 1.0, "e_f": 0.10}),
+    "S1": ("paper-fig8-obstacles.yaml", {"arrive_by": 15.0, "c_min": M_S, "s_min": D_COLL}),
+    "S3": ("paper-fig10-local-minimum-fw.yaml", {"arrive_by": 15.0, "c_min": M_S, "s_min": D_COLL}),
+    "S3a": ("paper-fig10-saddle.yaml", {"arrive_by": 40.0, "c_min": M_S}),
+    "S4": (
+        "paper-fig11-gap.yaml",
+        {"arrive_by": 15.0, "c_min": M_S, "s_min": D_COLL, "e_f_8s": 0.5},
+    ),
+    "S5": ("paper-fig12-narrow-gap.yaml", {"arrive_by": 15.0, "c_min": M_S}),
+    "S6": ("paper-fig13-multi-obstacle.yaml", {"arrive_by": 15.0, "c_min": M_S, "s_min": D_COLL}),
+}
+
+PARAMS = [
+    pytest.param(sid, flavour, id=f"{sid}-{flavour}")
+    for sid in CASES
+    for flavour in ("px4", "ardupilot")
+    # every scenario in px4; S0, S1, S4 also in ardupilot (the 3-minute budget)
+    if flavour == "px4" or sid in ("S0", "S1", "S4")
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("sid", "flavour"), PARAMS)
+async def test_paper_mission_meets_offline_acceptance(sid: str, flavour: str, fly: Any) -> None:
+    mission, acc = CASES[sid]
+    flight = await fly(mission, flavour)
+    m = flight.metrics
+    assert m is not None
+    assert flight.result.reason == "arrived", flight.result
+    arrivals = truth_arrivals(flight)
+    assert np.all(arrivals <= acc["arrive_by"]), (arrivals, m["arrival_s"])
+    assert m["collisions"] == 0, m["contacts"]
+    assert flight.sim_collisions == [], flight.sim_collisions
+    if "c_min" in acc:
+        assert m["min_clearance_m"] >= acc["c_min"], m["min_clearance_per_aircraft_m"]
+    if "s_min" in acc:
+        assert m["min_separation_m"] >= acc["s_min"]
+    if "e_f" in acc:
+        assert m["formation_error_m"]["max_from_5s_to_first_arrival"] <= acc["e_f"]
+        assert m["tracking_error_m"]["max_over_aircraft_at_8s"] <= acc["e_f"]
+    if "e_f_8s" in acc:
+        assert formation_error_8s(flight, arrivals) <= acc["e_f_8s"]
+    # handed back: the service let go of every aircraft, and the simulator shows each one
+    # flying by itself (loiter / hold; ArduPlane's DO_REPOSITION loiter is in GUIDED)
+    assert set(flight.result.phases.values()) == {Phase.HANDED_BACK}
+    allowed = {"LOITER", "GUIDED"} if flavour == "ardupilot" else {"LOITER"}
+    assert set(flight.truth_modes.values()) <= allowed, flight.truth_modes
+    assert flight.result.stats.ticks > 0
