@@ -222,7 +222,11 @@ async def part1(port: int, seconds: float, repeat: int) -> list[dict[str, Any]]:
     import aiomqtt
 
     rows: list[dict[str, Any]] = []
-    plan = [("none", 0.0), ("bridge", 10.0)] * repeat + [("bridge", 100.0)]
+    # pairs in alternating order (none first, then bridge first) so that neither condition
+    # always follows the other
+    pair = [("none", 0.0), ("bridge", 10.0)]
+    plan = [c for r in range(repeat) for c in (pair if r % 2 == 0 else pair[::-1])]
+    plan.append(("bridge", 100.0))
     async with aiomqtt.Client("127.0.0.1", port) as ctl:
         for i, (kind, rate) in enumerate(plan):
             work = Work(100)
@@ -373,8 +377,8 @@ def report(rows1: list[dict[str, Any]], rows2: list[dict[str, Any]], argv: list[
         "",
         f"- p99 tick latency with the bridge at 10 Hz minus without: "
         f"{ms(pct(b10, 0.99) - pct(base, 0.99))} ms (requirement: <= 1 ms); blocks of "
-        f"{len(rows1[0]['tick']) / rows1[0]['tick_hz']:g} s alternating, so both saw the same "
-        "load from the rest of the machine. Per pair of adjacent blocks: "
+        f"{len(rows1[0]['tick']) / rows1[0]['tick_hz']:g} s alternating (pairs in alternating "
+        "order), so both saw the same load from the rest of the machine. Per pair of blocks: "
         + ", ".join(ms(d) for d in pair_d)
         + f" ms (median {ms(statistics.median(pair_d))} ms). Ticks of 20-80 ms occur "
         "without the bridge too (other processes on the 2 cores; not garbage collection: "
