@@ -110,7 +110,7 @@ class MqttConfig:
     event_buffer: int = 10_000  # QoS 1 messages kept while the broker is away
     max_payload_bytes: int = 16_384  # a larger command is refused unread
     backoff_initial_s: float = 0.1
-    backoff_max_s: float = 5.0
+    backoff_max_s: float = 2.0
 
     def __post_init__(self) -> None:
         if not _PREFIX_RE.match(self.topic_prefix):

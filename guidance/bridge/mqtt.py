@@ -249,7 +249,13 @@ class MqttBridge:
         started = loop.time()
         backoff = self.config.backoff_initial_s
         url = str(self.config.url)
-        while not self._stopping:
+        final_try = False
+        while True:
+            if self._stopping:
+                # stopped while away from the broker: one more attempt to deliver the outbox
+                if final_try or not (self._outbox or self._drop_count):
+                    return
+                final_try = True
             try:
                 async with self._client() as client:
                     backoff = self.config.backoff_initial_s
@@ -285,7 +291,7 @@ class MqttBridge:
                 first.set_exception(BrokerUnavailable(url, self._stats.last_error))
                 return
             if self._stopping:
-                return
+                continue
             with contextlib.suppress(asyncio.TimeoutError):
                 # a stop() wakes us; nothing else shortens the back-off
                 await asyncio.wait_for(self._sleep_unless_stopping(), backoff)

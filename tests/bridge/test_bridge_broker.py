@@ -407,3 +407,25 @@ async def test_mqtts_with_a_ca_file(tmp_path, prefix, broker_class, tls_files, s
         assert "certificate" in str(err.value).lower() and b.url in str(err.value)
     finally:
         b.stop()
+
+
+async def test_stop_while_away_makes_a_last_attempt_to_deliver(
+    own_broker, prefix, make_config, subscriber, producer
+) -> None:
+    if own_broker.kind != "mosquitto":
+        pytest.skip("amqtt keeps no subscriber sessions across a restart; needs mosquitto")
+    cfg = make_config(own_broker, prefix, backoff_initial_s=2.0, backoff_max_s=2.0)
+    async with subscriber(own_broker, [f"{prefix}/events"], persistent=True) as sub:
+        await asyncio.sleep(1.2)
+        bridge = MqttBridge(cfg)
+        await bridge.start()
+        await asyncio.to_thread(own_broker.stop, signal.SIGTERM)
+        await asyncio.sleep(0.3)
+        for k in range(3):
+            bridge.on_event(producer.event(k))
+        await asyncio.to_thread(own_broker.start)
+        # the back-off (2 s) has not run out: only stop()'s last attempt can deliver them
+        await bridge.stop(timeout_s=3.0)
+        await sub.wait_for(lambda: len(sub.on("events")) >= 3, 5.0)
+    assert [b["seq"] for b in sub.on("events")] == [1, 2, 3]
+    assert bridge.stats().connects == 2

@@ -216,7 +216,10 @@ def test_builder_inputs_make_a_wheel_with_both_scripts(tmp_path: Path) -> None:
         assert module in names
 
 
-@pytest.mark.parametrize("command", [["guidance", "--help"], ["vehicle-sim", "--help"]])
+@pytest.mark.parametrize(
+    "command",
+    [["guidance", "--help"], ["guidance", "fly", "--help"], ["vehicle-sim", "--help"]],
+)
 def test_entrypoint_commands_run_outside_docker(command: list[str]) -> None:
     exe = BIN / command[0]
     assert exe.is_file(), f"{exe}: the console script is not installed"

@@ -206,7 +206,7 @@ async def test_broker_killed_mid_flight(own_broker, tmp_path, subscriber) -> Non
             await asyncio.sleep(seconds)
             return (svc.tick_no - n0) / (time.monotonic() - t0)
 
-        before = await tick_rate(1.0)
+        before = await tick_rate(1.5)
         missed0 = svc.stats.missed
         # (the broker is stopped and started in a thread: the test shares the service's loop)
         await asyncio.to_thread(own_broker.stop, signal.SIGTERM)  # SIGTERM: sessions kept
@@ -225,23 +225,24 @@ async def test_broker_killed_mid_flight(own_broker, tmp_path, subscriber) -> Non
                 )
                 await asyncio.sleep(0.15)
 
-        during, _ = await asyncio.gather(tick_rate(1.0), operator_commands())
+        during, _ = await asyncio.gather(tick_rate(1.5), operator_commands())
         gap_events = len(svc._events) - n_before
         assert not flight_bridge(svc).stats().connected
         await asyncio.to_thread(own_broker.start)
-        after = await tick_rate(1.0)
+        after = await tick_rate(1.5)
         assert not flight.task.done()
         missed1 = svc.stats.missed
         svc.request_stop("test done")
         await asyncio.wait_for(flight.task, 60)
         await sub.wait_for(lambda: len({b["seq"] for b in sub.on("events")}) >= len(svc._events))
-    # the flight did not notice: the same tick rate (20 Hz of vehicle time x SPEED)
+    # the flight did not notice: the same tick rate (20 Hz of vehicle time x SPEED), within
+    # 25 % for a shared 2-core machine (a loop blocked by the broker would stop it)
     expected = svc.scenario.control_rate_hz * SPEED
     for rate in (before, during, after):
-        assert abs(rate - expected) < 0.15 * expected, (before, during, after)
+        assert abs(rate - expected) < 0.25 * expected, (before, during, after)
     # (missed ticks are in the rates; on this shared 2-core machine a 10 ms hiccup from any
     # process costs one, so they are not asserted to be zero)
-    assert missed1 - missed0 < 0.1 * expected * 3.0, (missed0, missed1)
+    assert missed1 - missed0 < 0.1 * expected * 4.5, (missed0, missed1)
     # every QoS 1 event, including those raised while the broker was down, in order
     got = [EventMessage.model_validate(b) for b in sub.on("events")]
     first = list(dict.fromkeys(e.seq for e in got))
@@ -287,3 +288,35 @@ async def test_fly_with_a_wrong_password_stops_at_start(
         assert b.url in str(err.value)
     finally:
         b.stop()
+
+
+def test_guidance_fly_cli_wrong_password_exit_2(tmp_path, broker_class) -> None:
+    """The same through the console script: one line naming the broker, exit status 2."""
+    import os
+    import subprocess
+    import sys
+
+    if broker_class.kind_available() != "mosquitto":
+        pytest.skip("password files are mosquitto's (mosquitto_passwd)")
+    b = broker_class(tmp_path / "auth", passwords={"gcs": "right"})
+    b.start()
+    try:
+        data = yaml.safe_load(FIG8.read_text())
+        data["bridge"] = {
+            "mqtt": {"url": b.url, "username": "gcs", "password_env": "LTM_TEST_MQTT_PW"}
+        }
+        path = tmp_path / "mission.yaml"
+        path.write_text(yaml.safe_dump(data, sort_keys=False))
+        exe = Path(sys.executable).parent / "guidance"
+        done = subprocess.run(
+            [str(exe), "fly", str(path), "--sim", "--no-live", "--speed", str(SPEED)],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            env={**os.environ, "LTM_TEST_MQTT_PW": "wrong"},
+        )
+    finally:
+        b.stop()
+    assert done.returncode == 2, (done.returncode, done.stderr[-2000:])
+    assert b.url in done.stderr and "refused" in done.stderr
+    assert "Traceback" not in done.stderr
