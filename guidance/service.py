@@ -102,6 +102,10 @@ class ServiceConfig:
     # the autopilot's inner loop as the law's setpoint lead models it (core GuidanceLaw);
     # defaults: the bundled simulator's airframe (vehicle_sim.world.AirframeLimits)
     record_after_s: float = 0.5  # vehicle seconds recorded after the last arrival
+    # an aircraft at its slot: "loiter" (final action at once, around a spread-out centre)
+    # or "station_keep" (kept under the law until every aircraft has arrived). Measured on
+    # the paper's missions (report): loiter met the acceptance more often.
+    on_arrival: str = "loiter"
     # radius the aircraft loiter at when handed back (PARAM_SET at start-up; None: leave it)
     loiter_radius_m: float | None = None
     tau_heading_s: float = 0.05
@@ -121,6 +125,10 @@ class ServiceConfig:
         if self.on_leader_lost not in ("new_leader", "loiter_all"):
             raise ServiceError(
                 f"on_leader_lost must be new_leader or loiter_all, got {self.on_leader_lost!r}"
+            )
+        if self.on_arrival not in ("loiter", "station_keep"):
+            raise ServiceError(
+                f"on_arrival must be loiter or station_keep, got {self.on_arrival!r}"
             )
         if self.final_action not in ("loiter", "return"):
             raise ServiceError(f"final_action must be loiter or return, got {self.final_action!r}")
@@ -181,6 +189,8 @@ class Slot:
     error: BaseException | None = None
     guided_since_wall: float | None = None
     arrived_t: float = math.nan  # mission time of its first arrival (D22)
+    rtt_s: float = 0.0  # TIMESYNC round trip, vehicle seconds (smoothed)
+    loiter_radius_m: float = math.nan  # as the autopilot confirmed it
     final_task: asyncio.Task[bool] | None = None
 
 
@@ -415,7 +425,9 @@ class FormationService:
                     url=a.url.text,
                     expected=a.autopilot,
                     time_scale=cfg.time_scale,
-                    command_timeout_s=cfg.command_timeout_s,
+                    # the mission's timeouts are in the vehicles' time (an accelerated
+                    # simulator answers K times sooner on the wall clock)
+                    command_timeout_s=cfg.command_timeout_s / scale,
                     command_retries=cfg.command_retries,
                 )
                 self.slots.append(Slot(k, a, proxy))
@@ -424,8 +436,35 @@ class FormationService:
                 stack.callback(self._recorder.close)
             return await self._fly()
 
+    async def _timesync_loop(self) -> None:
+        """Round trip to every aircraft (TIMESYNC), smoothed: the state used by the law is
+        predicted over it (the telemetry's way in plus the setpoint's way out)."""
+        while True:
+            for sl in self.slots:
+                link = sl.proxy.link
+                if sl.phase in (Phase.LOST, Phase.CONNECTING) or not hasattr(
+                    link, "measure_timesync"
+                ):
+                    continue
+                try:
+                    sample = await link.measure_timesync(sl.cfg.system_id, timeout_s=0.5)
+                except (LinkError, OSError):
+                    continue  # lost in transit: no sample
+                rtt = sl.proxy.clock.vehicle_span(sample.rtt_ns * 1e-9)
+                sl.rtt_s = rtt if sl.rtt_s == 0.0 else 0.8 * sl.rtt_s + 0.2 * rtt
+            await asyncio.sleep(0.25)
+
     async def _fly(self) -> FlightResult:
         loop_task = asyncio.create_task(self._control_loop(), name="control-loop")
+        sync_task = asyncio.create_task(self._timesync_loop(), name="timesync")
+        try:
+            return await self._fly_inner(loop_task)
+        finally:
+            sync_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await sync_task
+
+    async def _fly_inner(self, loop_task: asyncio.Task[str]) -> FlightResult:
         reason = "stopped"
         try:
             try:
@@ -493,7 +532,6 @@ class FormationService:
             scale = self.config.time_scale or self._ref_slot().proxy.clock.scale
             await asyncio.sleep(PX4_PRE_OFFBOARD_STREAM_S / scale)
         await self._all(lambda s: self._enter_guided(s, stream_first=False), "enter")
-        self._start_law()
 
     async def _bring_up(self, slot: Slot) -> None:
         cfg, p = self.config, slot.proxy
@@ -534,8 +572,10 @@ class FormationService:
             with contextlib.suppress(Exception):
                 link.set_message_interval(slot.cfg.system_id, MSG_OBSTACLE_DISTANCE, 10.0)
         if cfg.loiter_radius_m is not None and p.adapter is not None:
-            # a slot spacing of metres wants tight circles once an aircraft is handed back
-            link.send(p.adapter.loiter_radius(cfg.loiter_radius_m), slot.cfg.system_id)
+            # a slot spacing of metres wants tight circles once an aircraft is handed back;
+            # the spread of the loiter centres assumes this radius, so it is confirmed
+            got = await p.set_param(p.adapter.loiter_radius(cfg.loiter_radius_m))
+            slot.loiter_radius_m = got
         assert p.heartbeat is not None
         if cfg.takeoff and not p.heartbeat.armed:
             self._set_phase(slot, Phase.TAKEOFF)
@@ -571,6 +611,13 @@ class FormationService:
             try:
                 await p.set_guided()
                 slot.guided_since_wall = time.monotonic()
+                # under the law at once: an aircraft in the guided interface is never left
+                # flying uncommanded while the others are still switching (the law starts
+                # with the first one; the rest join its graph as they come in)
+                if self.law is None:
+                    self._start_law()
+                if slot.phase is Phase.ENTERING and not self._paused:
+                    self._set_phase(slot, Phase.FORMATION)
                 return
             except CommandRejected as exc:
                 # PX4 answers TEMPORARILY_REJECTED while its offboard signal is not yet valid
@@ -585,9 +632,6 @@ class FormationService:
         self.t0_vehicle_s = ref.proxy.clock.now_s()
         self.t_s = 0.0
         self.law = Law(self.config, self.formation, q, 0.0)
-        for s in self.slots:
-            if s.phase is Phase.ENTERING:
-                self._set_phase(s, Phase.FORMATION)
 
     def _ref_slot(self) -> Slot:
         for s in self.slots:
@@ -675,7 +719,9 @@ class FormationService:
             lat[i], lon[i] = st.lat_deg, st.lon_deg
             psi[i], v[i] = st.course_rad, st.ground_speed_m_s
             ve[i], vn[i] = st.v_east_m_s, st.v_north_m_s
-            age[i] = a
+            # predicted to when this tick's setpoint takes effect: time since receipt plus
+            # the round trip (telemetry in, setpoint out), at most half a second
+            age[i] = min(a + s.rtt_s, 0.5)
             ok[i] = True
             if count and (st.seq <= s.last_seq or a > self.config.stale_after_s):
                 s.stale_ticks += 1
@@ -714,11 +760,13 @@ class FormationService:
         for s in self.slots:
             if s.phase in (Phase.CONNECTING, Phase.TAKEOFF, Phase.HANDED_BACK):
                 continue
-            age = s.proxy.heartbeat_age_s(wall)
+            # the link is judged by anything heard (telemetry streams at tens of Hz), not
+            # by the 1 Hz heartbeat alone, so a lossy link is not taken for a lost one
+            age = min(s.proxy.heartbeat_age_s(wall), s.proxy.silence_s(wall))
             if s.phase is not Phase.LOST and age > timeout:
                 s.lost_count += 1
                 self._set_phase(s, Phase.LOST)
-                self._emit(EventKind.LINK_LOST, s.cfg.id, f"no heartbeat for {age:.1f} s")
+                self._emit(EventKind.LINK_LOST, s.cfg.id, f"nothing heard for {age:.1f} s")
                 if s.index == self.formation.leader and self.law is not None:
                     self._leader_lost()
             elif s.phase is Phase.LOST and age < timeout and s.proxy.state_age_s(wall) < timeout:
@@ -737,8 +785,6 @@ class FormationService:
             self._set_phase(slot, Phase.PAUSED)
             with contextlib.suppress(LinkError):
                 await slot.proxy.loiter()
-        elif self.law is not None and slot.phase is Phase.ENTERING:
-            self._set_phase(slot, Phase.FORMATION)
 
     def _leader_lost(self) -> None:
         from guidance.core.formation_law import promote_leader
@@ -804,7 +850,8 @@ class FormationService:
             arrived = np.asarray(out.arrived, dtype=bool).reshape(self.n)
             for s in self.slots:
                 i = s.index
-                if s.phase is not Phase.FORMATION or not active[i] or arrived[i]:
+                keeping = s.phase is Phase.ARRIVED and self.config.on_arrival == "station_keep"
+                if not (s.phase is Phase.FORMATION or keeping) or not active[i]:
                     heading[i] = speed[i] = np.nan
                     continue
                 s.heading_cmd, s.speed_cmd = float(heading[i]), float(speed[i])
@@ -817,16 +864,23 @@ class FormationService:
                 s = self.slots[int(k)]
                 self._arrived[k] = True
                 if s.phase is Phase.FORMATION:
-                    # core: an arrived aircraft gets no more commands; the service hands it
-                    # to the mission's final action now, around its own spread-out centre
-                    # (see `slot_loiter_centres`), and it leaves the setpoint stream
                     self._set_phase(s, Phase.ARRIVED)
                     s.arrived_t = self.t_s
-                    centres = self.slot_loiter_centres()
-                    c = centres[s.index] if centres is not None else None
-                    s.final_task = asyncio.create_task(
-                        self._final_action_ok(s, c), name=f"arrived-{s.cfg.id}"
-                    )
+                    if self.config.on_arrival == "loiter":
+                        # core: an arrived aircraft gets no more commands; it is handed to
+                        # the final action now, around its spread-out centre
+                        # (`slot_loiter_centres`), and leaves the setpoint stream
+                        centres = self.slot_loiter_centres()
+                        c = centres[s.index] if centres is not None else None
+                        s.final_task = asyncio.create_task(
+                            self._final_action_ok(s, c), name=f"arrived-{s.cfg.id}"
+                        )
+            if self.config.on_arrival == "station_keep" and arrived.any():
+                # Station keeping until the whole formation is in: the core's arrival latch
+                # is cleared each tick, so inside r_goal it holds heading and speed and
+                # outside it steers the aircraft back, the inter-UAV repulsion acting both
+                # ways; the fleet is handed back together (`loiter_centres`) at the end.
+                self.law.clear_arrivals()
         self._record(q, psi, v, heading, speed)
         self._publish(q, psi, v)
         busy = (Phase.FORMATION, Phase.ENTERING, Phase.PAUSED, Phase.CONNECTING, Phase.TAKEOFF)
@@ -835,6 +889,13 @@ class FormationService:
         ):
             return "arrived"
         return None
+
+    def _loiter_radius(self) -> float | None:
+        """The loiter radius asked for, or the largest an autopilot confirmed (it may clamp)."""
+        if self.config.loiter_radius_m is None:
+            return None
+        confirmed = [s.loiter_radius_m for s in self.slots if math.isfinite(s.loiter_radius_m)]
+        return max([self.config.loiter_radius_m, *confirmed])
 
     def slot_loiter_centres(self) -> FloatArray | None:
         """Where an aircraft that reached its slot loiters (ENU), or None: where it is.
@@ -845,7 +906,7 @@ class FormationService:
         smallest factor k >= 1 that keeps every circle 2 d_coll + 0.2 m clear of every
         other circle and of every other aircraft's slot.
         """
-        r = self.config.loiter_radius_m
+        r = self._loiter_radius()
         if r is None:
             return None
         f = self.formation
@@ -885,7 +946,7 @@ class FormationService:
         moved ahead along the fleet's mean heading, so every aircraft flies on and outward
         (an affine spread: no two paths cross) instead of turning back through the others.
         """
-        r = self.config.loiter_radius_m
+        r = self._loiter_radius()
         if r is None or not present.any():
             return None
         idx = np.flatnonzero(present)
@@ -1130,11 +1191,16 @@ class FormationService:
         centres = None
         with contextlib.suppress(Exception):  # a spread needs positions; else loiter in place
             q, psi, _, ok = self._fleet_arrays(time.monotonic(), count=False)
-            flying = np.array([s.phase not in (Phase.LOST, Phase.ARRIVED) for s in self.slots]) & ok
+            gone = (
+                (Phase.LOST, Phase.ARRIVED) if self.config.on_arrival == "loiter" else (Phase.LOST,)
+            )
+            flying = np.array([s.phase not in gone for s in self.slots]) & ok
             centres = self.loiter_centres(q, psi, flying)
 
+        loitering = self.config.on_arrival == "loiter"
+
         async def one(s: Slot) -> None:
-            if s.phase is Phase.ARRIVED:
+            if s.phase is Phase.ARRIVED and loitering:
                 ok = False
                 if s.final_task is not None:
                     with contextlib.suppress(asyncio.CancelledError):

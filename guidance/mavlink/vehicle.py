@@ -237,6 +237,7 @@ class VehicleProxy:
         self.last_rejection = ""
         self.statustext: list[str] = []
         self.rx_messages = 0
+        self.last_rx_wall_s = math.nan
         self._seq = 0
         self._yaw_rad = math.nan
         self._unknown_logged: set[str] = set()
@@ -259,6 +260,7 @@ class VehicleProxy:
     def handle(self, msg: Any) -> None:
         """Dispatch one decoded message from this system id (called in the event loop)."""
         self.rx_messages += 1
+        self.last_rx_wall_s = time.monotonic()
         kind = msg.get_type()
         handler = self._handlers.get(kind)
         if handler is not None:
@@ -398,6 +400,13 @@ class VehicleProxy:
         wall = time.monotonic() if wall_s is None else wall_s
         return self.clock.vehicle_span(wall - self.heartbeat.rx_wall_s)
 
+    def silence_s(self, wall_s: float | None = None) -> float:
+        """Vehicle seconds since anything at all was heard from this system (inf if never)."""
+        if not math.isfinite(self.last_rx_wall_s):
+            return math.inf
+        wall = time.monotonic() if wall_s is None else wall_s
+        return self.clock.vehicle_span(wall - self.last_rx_wall_s)
+
     def state_age_s(self, wall_s: float | None = None) -> float:
         """Age of the freshest position sample in vehicle seconds (inf if none)."""
         if self.state is None:
@@ -507,6 +516,34 @@ class VehicleProxy:
             timeout_s=self.command_timeout_s,
             retries=self.command_retries,
         )
+
+    async def set_param(self, msg: Any) -> float:
+        """Send a PARAM_SET and await the PARAM_VALUE echo (PARAM protocol), with retries;
+        returns the value the vehicle reports (it may clamp)."""
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+        name = name.rstrip("\x00")
+        wait = getattr(self.link, "wait_message", None)
+        for _ in range(1 + self.command_retries):
+            waiter = None
+            if wait is not None:
+                waiter = asyncio.ensure_future(
+                    wait(
+                        self.system_id,
+                        "PARAM_VALUE",
+                        self.command_timeout_s,
+                        lambda m: str(m.param_id).rstrip("\x00") == name,
+                    )
+                )
+                await asyncio.sleep(0)
+            self.link.send(msg, self.system_id)
+            if waiter is None:
+                return float(msg.param_value)
+            try:
+                echo = await waiter
+                return float(echo.param_value)
+            except LinkTimeout:
+                continue
+        raise LinkTimeout(self.url, self.command_timeout_s, f"PARAM_VALUE {name}")
 
     async def loiter_at(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> None:
         """Loiter around a point (DO_REPOSITION); the autopilot's default radius."""

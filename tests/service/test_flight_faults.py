@@ -1,0 +1,136 @@
+"""Faults over real UDP against vehicle_sim: lossy, late links; a follower's link cut and
+restored; signing with an unsigned impostor on the same port. Judged from ground truth."""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+from pymavlink.dialects.v20 import common as mavlink
+
+from guidance.events import EventKind, Phase
+
+pytestmark = pytest.mark.slow
+
+
+async def wait_for(cond: Any, timeout_s: float = 60.0, step_s: float = 0.02) -> None:
+    loop = asyncio.get_running_loop()
+    end = loop.time() + timeout_s
+    while not cond():
+        if loop.time() > end:
+            raise TimeoutError("condition not met")
+        await asyncio.sleep(step_s)
+
+
+async def test_lossy_late_links_obstacle_mission_completes_without_collision(fly: Any) -> None:
+    """S1 with 10 % loss and 50 +- 20 ms latency (simulated time) on every link, both ways."""
+    seen: dict[str, Any] = {}
+
+    async def during(service: Any, sim: Any) -> None:
+        for a in sim.ids:
+            sim.inject_fault(a, loss=0.10, latency_s=0.05, jitter_s=0.02)
+        await wait_for(lambda: service.law is not None)
+        await wait_for(lambda: service.t_s > 3.0)
+        seen["stats"] = {a: sim.stats(a) for a in sim.ids}
+
+    flight = await fly("paper-fig8-obstacles.yaml", "px4", during=during, command_retries=5)
+    m = flight.metrics
+    assert flight.result.reason == "arrived", flight.result.phases
+    assert m is not None and m["collisions"] == 0, m["contacts"]
+    assert flight.sim_collisions == []
+    assert m["min_clearance_m"] >= 0.25  # the safety margin m_s held too
+    # the faults were really there: about 10 % of what came in was dropped by the simulator
+    for a, st in seen["stats"].items():
+        for way in ("in", "out"):
+            offered, dropped = st[f"{way}_offered"], st[f"{way}_dropped"]
+            assert offered > 100 and 0.04 < dropped / offered < 0.18, (a, way, st)
+    assert set(flight.result.phases.values()) == {Phase.HANDED_BACK}
+
+
+async def test_follower_link_cut_others_reform_it_rejoins_its_failsafe_holds(fly: Any) -> None:
+    """uav2's link cut for 5 s (vehicle time) mid-flight, then restored."""
+    record: dict[str, Any] = {"modes_during_cut": set(), "others_phases": set()}
+
+    async def during(service: Any, sim: Any) -> None:
+        await wait_for(lambda: service.law is not None and service.t_s > 2.0)
+        sim.cut_link("uav2")
+        t_cut = service.t_s
+        while service.t_s < t_cut + 5.0:
+            truth = sim.truth()
+            record["modes_during_cut"].add(truth.modes[truth.index("uav2")])
+            record["others_phases"] |= {
+                s.phase
+                for s in service.slots
+                if s.cfg.id != "uav2" and s.phase is not Phase.ARRIVED
+            }
+            if service.slots[1].phase is Phase.LOST:
+                record["lost_seen"] = True
+                # the re-formed graph: the law runs with uav2 inactive
+                record["active_uav2"] = bool(service.law.state.active[1])
+            await asyncio.sleep(0.02)
+        sim.restore_link("uav2")
+        record["t_restore"] = service.t_s
+
+    flight = await fly("paper-fig7-formation.yaml", "px4", during=during)
+    ev = [(e.kind, e.aircraft) for e in flight.service._events]
+    assert (EventKind.LINK_LOST, "uav2") in ev and (EventKind.LINK_BACK, "uav2") in ev
+    assert record.get("lost_seen") and record["active_uav2"] is False
+    # meanwhile the others kept flying under the law
+    assert Phase.FORMATION in record["others_phases"]
+    assert Phase.LOST not in record["others_phases"]
+    # its own failsafe took it (PX4 offboard loss -> Hold, COM_OBL_RC_ACT default)
+    assert "LOITER" in record["modes_during_cut"], record["modes_during_cut"]
+    fs = [e for e in flight.sim.events if e.aircraft == "uav2" and e.kind == "failsafe"]
+    assert fs, [e for e in flight.sim.events if e.aircraft == "uav2"]
+    # it rejoined: back in the formation after the restore, and reached its slot
+    phases = [
+        (e.t_s, e.detail)
+        for e in flight.service._events
+        if e.kind is EventKind.PHASE and e.aircraft == "uav2"
+    ]
+    assert any(t >= record["t_restore"] and d.endswith("->formation") for t, d in phases), phases
+    assert flight.result.reason == "arrived"
+    assert flight.service._arrived.all()
+    assert flight.metrics is not None and flight.metrics["collisions"] == 0
+    assert flight.sim_collisions == []
+
+
+async def test_signed_flight_and_unsigned_impostor_ignored(
+    fly: Any, tmp_path: Path, missions_dir: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("LTM_TEST_SIGNING_KEY", "a" * 64)
+    data = yaml.safe_load((missions_dir / "paper-fig7-formation.yaml").read_text())
+    data["link"] = {"signing": {"key_env": "LTM_TEST_SIGNING_KEY"}}
+    path = tmp_path / "signed.yaml"
+    path.write_text(yaml.safe_dump(data))
+    record: dict[str, Any] = {"modes": set()}
+
+    async def during(service: Any, sim: Any) -> None:
+        await wait_for(lambda: service.law is not None and service.t_s > 1.0)
+        port = int(sim.endpoints["uav1"].rsplit(":", 1)[1])
+        loop = asyncio.get_running_loop()
+        transport, _ = await loop.create_datagram_endpoint(
+            asyncio.DatagramProtocol, remote_addr=("127.0.0.1", port)
+        )
+        enc = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)  # the GCS id, unsigned
+        before = sim.stats("uav1")["bad_signature"]
+        for k in range(20):  # RTL (AUTO main 4, sub 5) and disarm, as the GCS would
+            transport.sendto(
+                mavlink.MAVLink_command_long_message(
+                    1, 1, mavlink.MAV_CMD_DO_SET_MODE, k, 1, 4, 5, 0, 0, 0, 0
+                ).pack(enc)
+            )
+            await asyncio.sleep(0.01)
+            truth = sim.truth()
+            record["modes"].add(truth.modes[truth.index("uav1")])
+        transport.close()
+        record["rejected"] = sim.stats("uav1")["bad_signature"] - before
+
+    flight = await fly(path, "px4", during=during)
+    assert flight.result.reason == "arrived"  # the signed flight works
+    assert flight.metrics is not None and flight.metrics["collisions"] == 0
+    assert record["rejected"] >= 20  # every impostor command dropped for its missing signature
+    assert record["modes"] == {"OFFBOARD"}, record["modes"]  # and none took effect
