@@ -277,3 +277,54 @@ def _is_root() -> bool:
     import os
 
     return os.geteuid() == 0
+
+
+@pytest.mark.broker
+@pytest.mark.slow
+async def test_the_compose_commands_fly_outside_docker(tmp_path: Path, broker, subscriber) -> None:  # type: ignore[no-untyped-def]
+    """The sim and guidance services' commands, run here as they would run in the image
+    (the mission's MAVLink ports moved to free ones, the broker host to this one, speed 5)."""
+    compose = interpolate(yaml.safe_load((DOCKER / "compose.yaml").read_text()))
+    services = compose["services"]
+    (mission_src,) = _missions_named(services["sim"]["command"])
+    data = yaml.safe_load(mission_src.read_text())
+    for a in data["aircraft"]:
+        a["url"] = f"udpin://127.0.0.1:{_free_port()}"
+    mission = tmp_path / mission_src.name
+    mission.write_text(yaml.safe_dump(data, sort_keys=False))
+
+    def adapt(command: list[str]) -> list[str]:
+        out = []
+        for c in command:
+            if c.startswith(MISSIONS_IN_IMAGE):
+                c = str(mission)
+            elif c == "mqtt://broker:1883":
+                c = broker.url
+            elif c == "/home/guidance/out":
+                c = str(tmp_path / "out")
+            out.append(c)
+        i = out.index("--speed")
+        out[i + 1] = "5"
+        return out
+
+    sim_cmd = [str(BIN / "vehicle-sim"), *adapt(services["sim"]["command"])]
+    fly_cmd = [str(BIN / "guidance"), *adapt(services["guidance"]["command"])]
+    topics = [f"{DEFAULT_PREFIX}/{t}" for t in ("events", "metrics", "state")]
+    async with subscriber(broker, topics) as sub:
+        sim = await asyncio.create_subprocess_exec(*sim_cmd, stderr=asyncio.subprocess.PIPE)
+        try:
+            fly = await asyncio.create_subprocess_exec(
+                *fly_cmd, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE
+            )
+            out, err = await asyncio.wait_for(fly.communicate(), 90)
+        finally:
+            sim.terminate()
+            await sim.wait()
+        # 0: every aircraft arrived; 1: flown, but not every aircraft arrived in duration_s
+        assert fly.returncode in (0, 1), (fly.returncode, out.decode(), err.decode()[-2000:])
+        await sub.wait_for(lambda: sub.on("metrics") and sub.on("state"), 5.0)
+    assert b"flight ended: " in out
+    assert (tmp_path / "out" / "metrics.json").is_file()
+    kinds = [e["kind"] for e in sub.on("events")]
+    assert "mission_end" in kinds and kinds.count("phase") >= 10
+    assert sub.on("metrics")[-1]["mission"] == data["name"]
