@@ -442,7 +442,7 @@ class GuidanceLaw:
         new_arrival = act & ~state.arrived & (dist_goal <= prm.r_goal_m)
         arrived = state.arrived | new_arrival
         arrival_t = np.where(new_arrival, t, state.arrival_t)
-        for i in _nz(new_arrival):
+        for i in _nz(new_arrival) if new_arrival.any() else ():
             events.append(CoreEvent(int(i), "arrived"))
         ctrl = act & ~arrived
 
@@ -469,7 +469,7 @@ class GuidanceLaw:
                 np.where(np.isnan(state.p_f), p_now, state.p_f), p_now, dt, prm.tau_p_s
             )
         )
-        for i in _nz(ltm.collided & ctrl):
+        for i in _nz(ltm.collided & ctrl) if ltm.collided.any() else ():
             events.append(CoreEvent(int(i), "limit_violation"))
 
         # Alg. 1: exits first, then new stalls (Def. 2, E2, E3)
@@ -489,7 +489,7 @@ class GuidanceLaw:
                 exit_now |= lm & (ready | (age >= prm.t_esc_max_s))
             exit_now |= in_esc & (mode == esc.MODE_NR) & (age >= prm.t_esc_max_s)
             exit_now |= (mode != esc.MODE_NONE) & (arrived | ~act)
-            for i in _nz(exit_now):
+            for i in _nz(exit_now) if exit_now.any() else ():
                 events.append(CoreEvent(int(i), "escape_end", esc.MODE_NAMES[int(mode[i])]))
             mode[exit_now] = esc.MODE_NONE
             mode_t0[exit_now] = np.nan
@@ -540,8 +540,9 @@ class GuidanceLaw:
             # otherwise fly into a frozen one that sits on its straight line to its slot.
             e_pairs, e_centre, e_dlim, e_rav = pairs, centre, d_lim, r_av
             frozen = _nz(arrived & act)
+            fp = near_pairs(np.zeros((0, 2)), centre, 1.0)
             if frozen.size and ci.size:
-                f_r = np.full(frozen.size, prm.d_coll_u_m)
+                f_r = np.full(frozen.size, float(prm.extra.get("frozen_r_m", prm.d_coll_u_m)))
                 e_centre = np.concatenate((centre, q[frozen]))
                 e_dlim = np.concatenate((d_lim, f_r + prm.m_s_m))
                 e_rav = e_dlim + prm.m_a_m
@@ -553,6 +554,18 @@ class GuidanceLaw:
                     np.concatenate((pairs.z, fp.z)),
                 )
             blocked = avs.look_ahead_blocked(q, goals, e_pairs, e_centre, e_rav, prm.dr_max_m)
+            if self.plant == Plant.FW and frozen.size and ci.size and fp.k:
+                # a frozen aircraft on the current heading (not only toward the goal) also
+                # starts an episode: a fixed-wing flies its heading for a while before it
+                # can turn toward its slot
+                look = float(prm.extra.get("frozen_look_m", 2.5))
+                ai = ci[fp.i]
+                ahead = q[ai] + look * np.column_stack((np.cos(psi[ai]), np.sin(psi[ai])))
+                near = (
+                    avs.segment_point_distance(q[ai], ahead, q[frozen][fp.o])
+                    < e_rav[centre.shape[0] + fp.o]
+                )
+                blocked[ai[near]] = True
             # Hysteresis (extension): an episode lasts e1_hold_s after the look-ahead clears,
             # so a momentary clear view does not drop the latched side and flip it on the
             # next block (seen in the Monte Carlo: a side flip steered into an obstacle).
@@ -647,10 +660,10 @@ class GuidanceLaw:
 
         u = u_alpha + u_beta + u_gamma
         u = np.where(ctrl[:, None], u, 0.0)
-        u = np.minimum(
-            np.maximum(np.nan_to_num(u, nan=0.0, posinf=U_ABS_MAX, neginf=-U_ABS_MAX), -U_ABS_MAX),
-            U_ABS_MAX,
-        )
+        if not np.isfinite(u).all():  # cannot happen by construction; never pass it on
+            u = np.nan_to_num(u, nan=0.0, posinf=U_ABS_MAX, neginf=-U_ABS_MAX)
+        u_norm = np.sqrt(u[:, 0] ** 2 + u[:, 1] ** 2)
+        u = u * np.minimum(1.0, U_ABS_MAX / np.maximum(u_norm, 1e-300))[:, None]  # keep direction
 
         # kinematics (eqs 16-19)
         if self.plant == Plant.FW:

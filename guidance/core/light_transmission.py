@@ -185,6 +185,11 @@ def distance_to_gap(
     has = sector.a >= 0
     if not (has).any():
         return dr
+    same_all = has & (sector.a == sector.b)
+    dr[same_all] = np.minimum(np.maximum(pairs.z[sector.a[same_all]], 0.0), dr_max_m)
+    has &= ~same_all  # n' = 1 or one cluster: Delta r = z_ia (done); the rest need B
+    if not has.any():
+        return dr
     idx = _nz(has)
     pa, pb = sector.a[idx], sector.b[idx]
     za = pairs.z[pa]

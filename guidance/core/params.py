@@ -88,7 +88,10 @@ class LawParams:
     c0_m: float = 0.5
     d_lim_u_m: float = 0.3
     rho1_m: float = 0.9
-    b1_bar: float = 1.0
+    # re-tuned by the core helper (spec 4 proposes 1.0): in 200 random obstacle fields
+    # (bench/bench_montecarlo.py) b1 = 1 let fixed-wings close below d_coll in ~6 % of the
+    # fields; 6 halves that. (rho1 = 1.1 did better there but broke S4's e_F(8 s).)
+    b1_bar: float = 6.0
     c1_m: float = 0.2
     d_coll_u_m: float = 0.2  # inter-UAV collision distance (metrics)
     # navigation, eq 20 u_gamma and D5, D22
