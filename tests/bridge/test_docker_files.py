@@ -311,7 +311,8 @@ async def test_the_compose_commands_fly_outside_docker(tmp_path: Path, broker, s
     fly_cmd = [str(BIN / "guidance"), *adapt(services["guidance"]["command"])]
     topics = [f"{DEFAULT_PREFIX}/{t}" for t in ("events", "metrics", "state")]
     async with subscriber(broker, topics) as sub:
-        sim = await asyncio.create_subprocess_exec(*sim_cmd, stderr=asyncio.subprocess.PIPE)
+        sim_log = (tmp_path / "sim.log").open("wb")  # a pipe nobody reads would stall it
+        sim = await asyncio.create_subprocess_exec(*sim_cmd, stdout=sim_log, stderr=sim_log)
         try:
             fly = await asyncio.create_subprocess_exec(
                 *fly_cmd, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE
@@ -320,6 +321,7 @@ async def test_the_compose_commands_fly_outside_docker(tmp_path: Path, broker, s
         finally:
             sim.terminate()
             await sim.wait()
+            sim_log.close()
         # 0: every aircraft arrived; 1: flown, but not every aircraft arrived in duration_s
         assert fly.returncode in (0, 1), (fly.returncode, out.decode(), err.decode()[-2000:])
         await sub.wait_for(lambda: sub.on("metrics") and sub.on("state"), 5.0)
