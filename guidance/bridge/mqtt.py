@@ -3,8 +3,9 @@
 MQTT is never in the control path. The service calls `on_state` / `on_event` / `on_metrics`
 / `on_command_result` from its loop; each only stores or appends (microseconds) and wakes a
 background task that owns the broker connection. The connection follows aiomqtt's
-reconnection pattern (https://aiomqtt.bo3hm.com/reconnection.html): a fresh
-`async with Client(...)` inside a retry loop with back-off, in the caller (here, the bridge).
+reconnection pattern (aiomqtt docs/reconnection.md: `async with client` inside a
+`try/except MqttError` retry loop, in the caller), with two changes: a fresh `Client` per
+attempt (no paho state carried over a broken connection) and a doubling back-off.
 
 Delivery:
 - state: the latest snapshot only, at `state_rate_hz` (wall clock), QoS 0; superseded
