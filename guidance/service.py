@@ -102,10 +102,11 @@ class ServiceConfig:
     # the autopilot's inner loop as the law's setpoint lead models it (core GuidanceLaw);
     # defaults: the bundled simulator's airframe (vehicle_sim.world.AirframeLimits)
     record_after_s: float = 0.5  # vehicle seconds recorded after the last arrival
-    # an aircraft at its slot: "loiter" (final action at once, around a spread-out centre)
-    # or "station_keep" (kept under the law until every aircraft has arrived). Measured on
-    # the paper's missions (report): loiter met the acceptance more often.
-    on_arrival: str = "loiter"
+    # an aircraft at its slot: "station_keep" (kept under the law until every aircraft has
+    # arrived, then the fleet is handed back together) or "loiter" (its final action at
+    # once, around a spread-out centre). Measured on S1 over MAVLink (4 flights each):
+    # loiter had aircraft-aircraft contacts in 2, station_keep in none.
+    on_arrival: str = "station_keep"
     # radius the aircraft loiter at when handed back (PARAM_SET at start-up; None: leave it)
     loiter_radius_m: float | None = None
     tau_heading_s: float = 0.05
@@ -904,7 +905,7 @@ class FormationService:
         margins (the paper's are 1.5 m apart, the tightest circle 0.75 m) and would cross
         the slots of those still arriving. The slots are spread about the target by the
         smallest factor k >= 1 that keeps every circle 2 d_coll + 0.2 m clear of every
-        other circle and of every other aircraft's slot.
+        other circle and out of the inter-UAV repulsion reach around every other slot.
         """
         r = self._loiter_radius()
         if r is None:
@@ -916,15 +917,31 @@ class FormationService:
         if n < 2:
             return goals
         margin = 2.0 * self.scenario.params.d_coll_u_m + 0.2
+        # a circle stays out of the inter-UAV repulsion reach (eq 10) around every other
+        # slot, or it would push late aircraft off their slots
+        prm = self.scenario.params
+        reach = prm.d_lim_u_m + prm.rho1_m + margin
         off = ~np.eye(n, dtype=bool)
-        c = goals
-        for k in np.arange(1.0, 6.0001, 0.05):
-            c = f.target[None, :] + k * eps
-            dcc = np.hypot(*(c[:, None, :] - c[None, :, :]).transpose(2, 0, 1))
-            dcg = np.hypot(*(c[:, None, :] - goals[None, :, :]).transpose(2, 0, 1))
-            if np.all(dcc[off] >= 2.0 * r + margin) and np.all(dcg[off] >= r + margin):
-                break
-        return c
+        obs = self._obstacles()
+        ks = np.arange(1.0, 6.0001, 0.05)
+        # (circles apart, clear of obstacles, out of the slots' repulsion reach); the last
+        # condition is dropped when no spread meets all three
+        for need_reach in (True, False):
+            for k in ks:
+                c = f.target[None, :] + k * eps
+                dcc = np.hypot(*(c[:, None, :] - c[None, :, :]).transpose(2, 0, 1))
+                if not np.all(dcc[off] >= 2.0 * r + margin):
+                    continue
+                if obs.m:
+                    dco = np.hypot(*(c[:, None, :] - obs.centre[None, :, :]).transpose(2, 0, 1))
+                    if not np.all(dco >= obs.radius[None, :] + r + prm.m_s_m + margin):
+                        continue
+                if need_reach:
+                    dcg = np.hypot(*(c[:, None, :] - goals[None, :, :]).transpose(2, 0, 1))
+                    if not np.all(dcg[off] >= r + reach):
+                        continue
+                return c
+        return goals
 
     async def _final_action_ok(self, s: Slot, centre: FloatArray | None) -> bool:
         try:
