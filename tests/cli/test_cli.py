@@ -177,11 +177,11 @@ def test_a_new_subcommand_is_one_more_command_record(capsys: pytest.CaptureFixtu
         seen.append(f"{args.mission} x{args.speed}")
         return 7
 
-    fly = Command("fly", "fly it", add, run)
-    assert main(["fly", "m.yaml", "--speed", "3"], commands=(*COMMANDS, fly)) == 7
+    replay = Command("replay", "replay it", add, run)
+    assert main(["replay", "m.yaml", "--speed", "3"], commands=(*COMMANDS, replay)) == 7
     assert seen == ["m.yaml x3.0"]
     # the existing commands keep working beside it
-    assert main(["validate", str(S1)], commands=(*COMMANDS, fly)) == EXIT_OK
+    assert main(["validate", str(S1)], commands=(*COMMANDS, replay)) == EXIT_OK
     capsys.readouterr()
 
 
