@@ -33,11 +33,10 @@ from guidance.core import avoidance_strategy as avs
 from guidance.core import escape as esc
 from guidance.core.kinematics import (
     Setpoint,
-    accel_to_overload,
     inner_loop_gain,
     saturate,
-    setpoint_from_overload,
     turn_rate_limit,
+    wrap,
 )
 from guidance.core.light_transmission import (
     DENSE_PAIR_LIMIT,
@@ -61,6 +60,9 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 BoolArray = NDArray[np.bool_]
 
+_NO_PAIRS = Pairs(
+    np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros((0, 2)), np.zeros(0)
+)
 U_ABS_MAX = 1e6  # m/s^2: a finite ceiling on u before the saturations (spec 1.4 numerics)
 
 
@@ -462,13 +464,8 @@ class GuidanceLaw:
             q, psi, pairs, centre, d_lim, prm.delta, prm.dr_max_m, prm.ltm_normalize
         )
         p_now = np.where(ctrl, ltm.p, 1.0)
-        p_f = (
-            p_now.copy()
-            if first
-            else filter_transmission(
-                np.where(np.isnan(state.p_f), p_now, state.p_f), p_now, dt, prm.tau_p_s
-            )
-        )
+        # D11: initialise P_f = P at the first tick (P_f is never NaN after it)
+        p_f = p_now.copy() if first else filter_transmission(state.p_f, p_now, dt, prm.tau_p_s)
         for i in _nz(ltm.collided & ctrl) if ltm.collided.any() else ():
             events.append(CoreEvent(int(i), "limit_violation"))
 
@@ -476,10 +473,10 @@ class GuidanceLaw:
         history = esc.history_record(state.history, q, self._lambda_tick)
         mode, mode_t0, k_p = state.mode.copy(), state.mode_t0.copy(), state.k_p.copy()
         stalls, escapes = state.stalls.copy(), state.escapes.copy()
-        if boosting:
+        exit_now = np.zeros(n, dtype=bool)
+        if boosting and (mode != esc.MODE_NONE).any():
             in_esc = ctrl & (mode != esc.MODE_NONE)
             age = t - mode_t0
-            exit_now = np.zeros(n, dtype=bool)
             lm = in_esc & (mode == esc.MODE_LM)
             if (lm).any():
                 ready = np.zeros(n, dtype=bool)
@@ -495,8 +492,6 @@ class GuidanceLaw:
             mode_t0[exit_now] = np.nan
             k_p[exit_now] = self._kp_nominal
             history = esc.history_reset(history, exit_now)
-        else:
-            exit_now = np.zeros(n, dtype=bool)
         if self.plant == Plant.DI:
             stuck = esc.literal_stuck(history, self._persist)
         else:
@@ -540,7 +535,7 @@ class GuidanceLaw:
             # otherwise fly into a frozen one that sits on its straight line to its slot.
             e_pairs, e_centre, e_dlim, e_rav = pairs, centre, d_lim, r_av
             frozen = _nz(arrived & act)
-            fp = near_pairs(np.zeros((0, 2)), centre, 1.0)
+            fp = _NO_PAIRS
             if frozen.size and ci.size:
                 f_r = np.full(frozen.size, float(prm.extra.get("frozen_r_m", prm.d_coll_u_m)))
                 e_centre = np.concatenate((centre, q[frozen]))
@@ -571,7 +566,8 @@ class GuidanceLaw:
             # next block (seen in the Monte Carlo: a side flip steered into an obstacle).
             hold = float(prm.extra.get("e1_hold_s", 1.0))
             blocked_t = np.where(blocked & ctrl, t, state.blocked_t)
-            recent = ~np.isnan(blocked_t) & (t - np.nan_to_num(blocked_t) <= hold)
+            with np.errstate(invalid="ignore"):
+                recent = (t - blocked_t) <= hold  # NaN (never blocked) compares False
             episode = ctrl & (blocked | recent | (mode == esc.MODE_LM))
             side = np.where(episode & state.episode, state.side, 0).astype(np.intp)
             if (episode).any():
@@ -667,29 +663,24 @@ class GuidanceLaw:
 
         # kinematics (eqs 16-19)
         if self.plant == Plant.FW:
+            # eq 16 (n = H^-1 u, as kinematics.accel_to_overload, here on the cos/sin already
+            # computed and with v clamped to [v_min, v_max] so H is invertible), then eq 18
             v_eff = np.minimum(np.maximum(v, lim.v_min_m_s), lim.v_max_m_s)
-            n_v, n_psi = accel_to_overload(u, psi, v_eff)
+            n_v = u[:, 0] * c + u[:, 1] * s
+            n_psi = (u[:, 1] * c - u[:, 0] * s) / v_eff
             n_v, n_psi = saturate(n_v, n_psi, v_eff, lim)
             if gamma_stopped:
                 straight = ctrl & ~episode & ~repelled
                 straight &= unreachable_by_turning(q, psi, v_eff, goals, lim)
                 n_psi = np.where(straight, 0.0, n_psi)
-            fw_sp = setpoint_from_overload(
-                psi,
-                v_eff,
-                n_v,
-                n_psi,
-                lim,
-                self.altitude_m,
-                self.control_dt_s,
-                self._heading_gain,
-                self._speed_gain,
+            lead_h = self.control_dt_s / self._heading_gain
+            lead_v = self.control_dt_s / self._speed_gain
+            heading = np.where(ctrl, wrap(psi + n_psi * lead_h), psi)
+            speed = np.minimum(
+                np.maximum(v_eff + np.where(ctrl, n_v * lead_v, 0.0), lim.v_min_m_s),
+                lim.v_max_m_s,
             )
-            heading = np.where(ctrl, fw_sp.heading_rad, psi)
-            speed = np.where(
-                ctrl, fw_sp.speed_m_s, np.minimum(np.maximum(v, lim.v_min_m_s), lim.v_max_m_s)
-            )
-            setpoint = Setpoint(heading, speed, fw_sp.altitude_m)
+            setpoint = Setpoint(heading, speed, np.full(n, self.altitude_m))
         else:
             norm = np.sqrt(np.sum(u * u, axis=1))
             u = u * np.minimum(1.0, lim.a_di_m_s2 / np.maximum(norm, 1e-12))[:, None]
