@@ -283,7 +283,7 @@ def _is_root() -> bool:
 @pytest.mark.slow
 async def test_the_compose_commands_fly_outside_docker(tmp_path: Path, broker, subscriber) -> None:  # type: ignore[no-untyped-def]
     """The sim and guidance services' commands, run here as they would run in the image
-    (the mission's MAVLink ports moved to free ones, the broker host to this one, speed 5)."""
+    (the mission's MAVLink ports moved to free ones, the broker host to this one, speed 2)."""
     compose = interpolate(yaml.safe_load((DOCKER / "compose.yaml").read_text()))
     services = compose["services"]
     (mission_src,) = _missions_named(services["sim"]["command"])
@@ -304,7 +304,9 @@ async def test_the_compose_commands_fly_outside_docker(tmp_path: Path, broker, s
                 c = str(tmp_path / "out")
             out.append(c)
         i = out.index("--speed")
-        out[i + 1] = "5"
+        # 2x: at 3x and more the standalone pair loses OFFBOARD right after entry in some
+        # runs (the sim's offboard-loss failsafe: a setpoint gap after the mode switch)
+        out[i + 1] = "2"
         return out
 
     sim_cmd = [str(BIN / "vehicle-sim"), *adapt(services["sim"]["command"])]
@@ -322,10 +324,10 @@ async def test_the_compose_commands_fly_outside_docker(tmp_path: Path, broker, s
             sim.terminate()
             await sim.wait()
             sim_log.close()
-        # 0: every aircraft arrived; 1: flown, but not every aircraft arrived in duration_s
-        assert fly.returncode in (0, 1), (fly.returncode, out.decode(), err.decode()[-2000:])
+        # 0: every aircraft arrived at its slot
+        assert fly.returncode == 0, (fly.returncode, out.decode(), err.decode()[-2000:])
         await sub.wait_for(lambda: sub.on("metrics") and sub.on("state"), 5.0)
-    assert b"flight ended: " in out
+    assert b"flight ended: arrived" in out
     assert (tmp_path / "out" / "metrics.json").is_file()
     kinds = [e["kind"] for e in sub.on("events")]
     assert "mission_end" in kinds and kinds.count("phase") >= 10
