@@ -95,7 +95,7 @@ def main() -> int:
                 f"Command: `{cmd}`; {platform.processor() or platform.machine()}, "
                 f"{os.cpu_count()} CPUs, load average {load:.2f} at the start "
                 "(other helpers' work shares the machine).\n\n"
-                "| N | M | median us/tick | target us | | aircraft in an E1 episode |\n"
+                "| N | M | median us/tick | target us | | aircraft in an E1 episode (last tick) |\n"
                 "| --- | --- | --- | --- | --- | --- |\n" + "\n".join(rows) + "\n"
             )
     return 0
