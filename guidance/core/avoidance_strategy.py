@@ -276,13 +276,17 @@ def candidates(
     beta, alpha = cone(sub, r_av)
     rel = wrap(beta - psi_ref[sub.i])
     lo, hi = rel - alpha, rel + alpha
-    # cones crossing +-pi also appear on the other side (only matters for fov = pi)
+    # cones crossing +-pi also appear on the other side (only matters for a wide FOV: a cone
+    # is at most pi/2 on each side of its bearing, so with fov <= pi/2 the copy is clipped away)
     src = np.arange(sub.k)
-    wrap_hi = hi > math.pi
-    wrap_lo = lo < -math.pi
-    all_src = np.concatenate((src, src[wrap_hi], src[wrap_lo]))
-    all_lo = np.concatenate((lo, lo[wrap_hi] - TWO_PI, lo[wrap_lo] + TWO_PI))
-    all_hi = np.concatenate((hi, hi[wrap_hi] - TWO_PI, hi[wrap_lo] + TWO_PI))
+    if fov > 0.5 * math.pi:
+        wrap_hi = hi > math.pi
+        wrap_lo = lo < -math.pi
+        all_src = np.concatenate((src, src[wrap_hi], src[wrap_lo]))
+        all_lo = np.concatenate((lo, lo[wrap_hi] - TWO_PI, lo[wrap_lo] + TWO_PI))
+        all_hi = np.concatenate((hi, hi[wrap_hi] - TWO_PI, hi[wrap_lo] + TWO_PI))
+    else:
+        all_src, all_lo, all_hi = src, lo, hi
     all_lo, all_hi = np.maximum(all_lo, -fov), np.minimum(all_hi, fov)
     keep = all_hi > all_lo
     all_src, all_lo, all_hi = all_src[keep], all_lo[keep], all_hi[keep]

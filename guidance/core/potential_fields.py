@@ -38,15 +38,20 @@ def barrier_phi(s: FloatArray, b_bar: float, c: float) -> FloatArray:
 def barrier_potential(s: FloatArray, b_bar: float, c: float, rho: float) -> FloatArray:
     """Eq 9, C1 form (D12): b/(e^{s/c}-1) - b/(e^{rho/c}-1) + phi(rho)(s - rho); 0 past rho."""
     s_eff = np.maximum(s, S_EFF_MIN_M)
-    phi_rho = float(barrier_phi(np.array([rho]), b_bar, c)[0])
+    phi_rho = phi_scalar(rho, b_bar, c)
     u = b_bar / np.expm1(s_eff / c) - b_bar / math.expm1(rho / c) + phi_rho * (s_eff - rho)
     return np.where(s <= rho, u, 0.0)
 
 
+def phi_scalar(s: float, b_bar: float, c: float) -> float:
+    """Eq 9 (spec 1.4): phi at one distance, in plain floats (for phi(rho), once)."""
+    x = max(s, S_EFF_MIN_M) / c
+    return (b_bar / c) * math.exp(-x) / (-math.expm1(-x)) ** 2
+
+
 def barrier_force(s: FloatArray, b_bar: float, c: float, rho: float) -> FloatArray:
     """Eq 9 / D12: the magnitude phi(s) - phi(rho) of -dU/ds on the domain, 0 outside."""
-    phi_rho = float(barrier_phi(np.array([rho]), b_bar, c)[0])
-    return np.where(s <= rho, barrier_phi(s, b_bar, c) - phi_rho, 0.0)
+    return np.where(s <= rho, barrier_phi(s, b_bar, c) - phi_scalar(rho, b_bar, c), 0.0)
 
 
 def attraction_potential(
