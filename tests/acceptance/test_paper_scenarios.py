@@ -266,3 +266,16 @@ def test_same_seed_same_trajectory_bit_for_bit() -> None:
     assert not np.array_equal(a.q, c.q)
     plain = simulate(run.scenario)
     assert np.array_equal(plain.q, run.trajectory.q)
+
+
+def test_runner_records_collisions_progress_and_refuses_bad_noise() -> None:
+    apf = fly(S6, APF)
+    hits = [e for e in apf.trajectory.events if e.kind == "collision"]
+    assert apf.metrics["collisions"] >= 1 and hits
+    assert all(e.detail.startswith(("obstacle", "aircraft")) for e in hits)
+    seen: list[float] = []
+    traj = simulate(fly(S0).scenario, progress=seen.append)
+    assert seen[-1] == 1.0 and bool(np.all(np.diff(seen) >= 0))
+    assert traj.t.shape[0] == traj.q.shape[0] and np.all(np.diff(traj.t) > 0)
+    with pytest.raises(ValueError, match="position_noise_m"):
+        simulate(fly(S0).scenario, position_noise_m=-1.0)
