@@ -225,14 +225,21 @@ def _linear_sectors(
     low_open = lo_s[first] > -fov
     up_open = ends[last] < fov
     f, la = first[low_open], last[up_open]
-    air = np.concatenate((i_s[f], i_s[k], i_s[la]))
-    lower = np.concatenate((np.full(f.size, -1), order[setter[k]], order[setter[la]]))
-    upper = np.concatenate((order[f], order[k + 1], np.full(la.size, -1)))
-    start = np.concatenate((np.full(f.size, -fov), ends[k], ends[la]))
-    stop = np.concatenate((lo_s[f], lo_s[k + 1], np.full(la.size, fov)))
-    kind = np.concatenate(
-        (np.full(f.size, KIND_OPEN), np.full(k.size, KIND_GAP), np.full(la.size, KIND_OPEN))
-    )
+    nf, ng = f.size, f.size + k.size
+    src = np.concatenate((f, k, la))  # positions (in sorted order) each sector starts from
+    nxt = src.copy()
+    nxt[nf:ng] += 1
+    air = i_s[src]
+    lower = order[setter[src]]
+    lower[:nf] = -1
+    upper = order[nxt]
+    upper[ng:] = -1
+    start = ends[src]
+    start[:nf] = -fov
+    stop = lo_s[nxt]
+    stop[ng:] = fov
+    kind = np.full(src.size, KIND_OPEN, dtype=np.intp)
+    kind[nf:ng] = KIND_GAP
     srt = np.argsort(air, kind="stable")
     return (
         air[srt].astype(np.intp),

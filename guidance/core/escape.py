@@ -36,6 +36,8 @@ class StallHistory:
     pos: int  # ring slot of the newest sample
     q_prev: FloatArray  # (N, 2) previous sample (eq 11)
     lit_count: IntArray  # (N,) consecutive ticks under the eq 11 threshold
+    sum_all: FloatArray  # (N, 2) sum of the whole ring (kept incrementally)
+    sum_recent: FloatArray  # (N, 2) sum of the newest window
 
     @property
     def window(self) -> int:
@@ -58,18 +60,32 @@ def history_init(q: FloatArray, window: int) -> StallHistory:
         -1,
         np.array(q, dtype=np.float64),
         np.zeros(n, dtype=np.intp),
+        np.zeros((n, 2)),
+        np.zeros((n, 2)),
     )
 
 
 def history_record(h: StallHistory, q: FloatArray, lambda_tick_m: float) -> StallHistory:
     """Append one sample; update the eq 11 persistence counter."""
-    pos = (h.pos + 1) % h.buf.shape[0]
+    size = h.buf.shape[0]
+    pos = (h.pos + 1) % size
     buf = h.buf.copy()
+    # running sums: the overwritten sample leaves the ring, the one W back leaves the window
+    sum_all = h.sum_all + q - buf[pos]
+    sum_recent = h.sum_recent + q - buf[(pos - size // 2) % size]
     buf[pos] = q
     step = q - h.q_prev
     still = np.sqrt(step[:, 0] ** 2 + step[:, 1] ** 2) < lambda_tick_m
     lit = np.where(still & (h.count > 0), h.lit_count + 1, 0)
-    return StallHistory(buf, h.count + 1, pos, np.array(q, dtype=np.float64), lit.astype(np.intp))
+    return StallHistory(
+        buf,
+        h.count + 1,
+        pos,
+        np.array(q, dtype=np.float64),
+        lit.astype(np.intp),
+        sum_all,
+        sum_recent,
+    )
 
 
 def history_reset(h: StallHistory, mask: BoolArray) -> StallHistory:
@@ -89,10 +105,7 @@ def windowed_stuck(h: StallHistory, lambda_w_m: float) -> BoolArray:
     n = h.count.shape[0]
     if h.pos < 0:
         return np.zeros(n, dtype=bool)
-    recent = (h.pos - np.arange(w)) % (2 * w)
-    s_all = h.buf.sum(axis=0)
-    s_recent = h.buf[recent].sum(axis=0)
-    diff = (2.0 * s_recent - s_all) / w  # mean(recent) - mean(older)
+    diff = (2.0 * h.sum_recent - h.sum_all) / w  # mean(recent) - mean(older)
     moved = np.sqrt(diff[:, 0] ** 2 + diff[:, 1] ** 2)
     return np.asarray((h.count >= 2 * w) & (moved < lambda_w_m), dtype=bool)
 

@@ -458,7 +458,7 @@ class GuidanceLaw:
         d_lim = radius + prm.m_s_m
         r_av = d_lim + prm.m_a_m
         ci = _nz(ctrl)
-        sub = near_pairs(q[ci], centre, prm.dr_max_m)
+        sub = near_pairs(q[ci], centre, prm.dr_max_m, checked=True)
         pairs = Pairs(ci[sub.i], sub.o, sub.d, sub.z)
         ltm = light_transmission(
             q, psi, pairs, centre, d_lim, prm.delta, prm.dr_max_m, prm.ltm_normalize
@@ -541,7 +541,7 @@ class GuidanceLaw:
                 e_centre = np.concatenate((centre, q[frozen]))
                 e_dlim = np.concatenate((d_lim, f_r + prm.m_s_m))
                 e_rav = e_dlim + prm.m_a_m
-                fp = near_pairs(q[ci], q[frozen], prm.dr_max_m)
+                fp = near_pairs(q[ci], q[frozen], prm.dr_max_m, checked=True)
                 e_pairs = Pairs(
                     np.concatenate((pairs.i, ci[fp.i])),
                     np.concatenate((pairs.o, fp.o + centre.shape[0])),

@@ -57,12 +57,18 @@ def _check_points(q: FloatArray, name: str) -> FloatArray:
     return arr
 
 
-def near_pairs(q: FloatArray, centre: FloatArray, reach_m: float) -> Pairs:
-    """Eq 6: the pairs with z_io = |q_i - c_o| <= reach_m (dense or k-d tree)."""
-    q = _check_points(q, "q")
-    centre = _check_points(centre, "obstacle centre")
-    if not (math.isfinite(reach_m) and reach_m >= 0.0):
-        raise ValueError(f"reach_m must be finite and >= 0, got {reach_m!r}")
+def near_pairs(
+    q: FloatArray, centre: FloatArray, reach_m: float, *, checked: bool = False
+) -> Pairs:
+    """Eq 6: the pairs with z_io = |q_i - c_o| <= reach_m (dense or k-d tree).
+
+    checked=True skips validating q and centre (the law has validated both already).
+    """
+    if not checked:
+        q = _check_points(q, "q")
+        centre = _check_points(centre, "obstacle centre")
+        if not (math.isfinite(reach_m) and reach_m >= 0.0):
+            raise ValueError(f"reach_m must be finite and >= 0, got {reach_m!r}")
     n, m = q.shape[0], centre.shape[0]
     if n == 0 or m == 0:
         empty_i = np.zeros(0, dtype=np.intp)

@@ -182,3 +182,14 @@ def test_lm_exit_ignores_discs_holding_the_goal() -> None:
     q = np.array([[0.0, 3.0], [0.0, 0.0]])
     goal = np.array([[10.0, 0.5], [10.0, 0.5]])
     assert esc.lm_exit_ready(q, goal, centre, r_av).tolist() == [True, False]
+
+
+def test_running_window_sums_equal_direct_sums() -> None:
+    rng = np.random.default_rng(5)
+    w = 7
+    h = esc.history_init(np.zeros((3, 2)), w)
+    for _ in range(100):
+        h = esc.history_record(h, rng.normal(size=(3, 2)) * 10.0, 1e-3)
+    recent = (h.pos - np.arange(w)) % (2 * w)
+    assert np.allclose(h.sum_all, h.buf.sum(axis=0), atol=1e-9)
+    assert np.allclose(h.sum_recent, h.buf[recent].sum(axis=0), atol=1e-9)
