@@ -16,6 +16,16 @@ the service hands them to loiter.
 
 Methods (spec section 0): `apf` (all k_p = 0 so w = 1; no Alg. 1 action, the stall
 detector only flags), `ltm-literal` (LTM weights + Alg. 1 boosting), `ltm-apf` (plus E1-E3).
+
+Where this departs from or extends the spec (each found by a failing case, see comments):
+- E1 open sectors carry the eq 4-5 distance factor (avoidance_strategy.candidates);
+- through an admitted gap the walls' repulsion loses its part pointing away from the
+  sub-goal (as E3 does toward the goal);
+- arrived (frozen) aircraft are E1 obstacles of radius d_coll, and for the FW plant also
+  when they lie on the current heading within `extra["frozen_look_m"]` (2.5 m);
+- an E1 episode outlives its look-ahead block by `extra["e1_hold_s"]` (1 s), keeping the side;
+- D22 capture: while the slot lies inside the minimum turn circle, the FW flies straight;
+- u is capped by norm at U_ABS_MAX before the saturations (numerics only).
 """
 
 from __future__ import annotations
