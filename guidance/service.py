@@ -263,6 +263,10 @@ class Law:
         self.q_gamma = np.asarray(out.diagnostics.q_gamma, dtype=np.float64)
         return out
 
+    def restart(self, q: FloatArray, t: float) -> None:
+        """A fresh law state from positions q at time t (after a pause)."""
+        self.state = self.impl.initial_state(q, t)
+
     def clear_arrivals(self) -> None:
         """Forget the core's arrival latch (station keeping; see FormationService._tick)."""
         n = self.state.arrived.shape[0]
@@ -1144,6 +1148,11 @@ class FormationService:
             if not self._paused:
                 return False, "not paused"
             self._paused = False
+            if self.law is not None:
+                # the navigation point re-starts from where the fleet is (it would otherwise
+                # have run on toward the target during the pause)
+                q, _, _, _ = self._fleet_arrays(time.monotonic(), count=False)
+                self.law.restart(q, self.t_s)
             for s in self.slots:
                 if s.phase is Phase.PAUSED:
                     self._set_phase(s, Phase.ENTERING)
