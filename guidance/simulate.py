@@ -17,7 +17,15 @@ from guidance.core.formation_law import GuidanceLaw
 from guidance.core.params import Plant
 from guidance.core.scenario import Scenario
 from guidance.trajectory import FlightEvent, Trajectory
-from vehicle_sim.world import AirframeLimits, ObstacleField, PlantState, contacts, di_step, fw_step
+from vehicle_sim.world import (
+    AirframeLimits,
+    ObstacleField,
+    PlantState,
+    contacts,
+    di_step,
+    fw_step,
+    fw_steps,
+)
 
 
 def airframe_limits(scenario: Scenario) -> AirframeLimits:
@@ -125,6 +133,19 @@ def simulate(
         check = bool(touching_o or touching_a) or _could_touch(
             plant.q, world, d_coll, 2.0 * af.v_max_m_s * control_dt + 1e-6
         )
+        if fw and not check:
+            # no contact can begin: the whole period in one call (bit-identical to the steps)
+            plant = fw_steps(
+                plant,
+                out.setpoint.heading_rad,
+                out.setpoint.speed_m_s,
+                out.setpoint.altitude_m,
+                af,
+                dt,
+                substeps,
+                active=flying,
+            )
+            continue
         for _ in range(substeps):
             if fw:
                 plant = fw_step(

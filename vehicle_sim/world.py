@@ -100,29 +100,58 @@ def fw_step(
     omega_lim(v) and the along-track acceleration limit. `active=False` rows are frozen
     (not yet flying, or crashed).
     """
+    return fw_steps(state, heading_cmd, speed_cmd, alt_cmd, limits, dt, 1, active)
+
+
+def fw_steps(
+    state: PlantState,
+    heading_cmd: FloatArray,
+    speed_cmd: FloatArray,
+    alt_cmd: FloatArray,
+    limits: AirframeLimits,
+    dt: float,
+    steps: int,
+    active: BoolArray | None = None,
+) -> PlantState:
+    """`steps` calls of `fw_step` under the same commands, bit for bit, in one call.
+
+    Per-call overhead dominates at small N (a numpy call costs about 1 us): the commands
+    are converted once, np.clip is spelled np.minimum(np.maximum(...)) (the same values,
+    a third of the cost) and frozen rows are restored once at the end (rows do not
+    interact, and a frozen row keeps its start values at every step).
+    """
     if not dt > 0.0:
         raise ValueError(f"fw_step: dt must be > 0, got {dt!r}")
-    turn = wrap(np.asarray(heading_cmd, dtype=np.float64) - state.psi)
-    w_lim = limits.turn_rate_limit(state.v)
-    omega = np.clip(turn / max(limits.tau_heading_s, dt), -w_lim, w_lim)
-    speed_target = np.clip(
-        np.asarray(speed_cmd, dtype=np.float64), limits.v_min_m_s, limits.v_max_m_s
-    )
-    accel = np.clip(
-        (speed_target - state.v) / max(limits.tau_speed_s, dt),
-        -limits.a_t_max_m_s2,
-        limits.a_t_max_m_s2,
-    )
-    v = np.clip(state.v + accel * dt, limits.v_min_m_s, limits.v_max_m_s)
-    psi = wrap(state.psi + omega * dt)
-    p = v[:, None] * np.stack((np.cos(psi), np.sin(psi)), axis=1)
-    q = state.q + p * dt
-    climb = np.clip(
-        (np.asarray(alt_cmd, dtype=np.float64) - state.alt) / max(limits.tau_alt_s, dt),
-        -limits.climb_max_m_s,
-        limits.climb_max_m_s,
-    )
-    alt = state.alt + climb * dt
+    if steps < 1:
+        raise ValueError(f"fw_steps: steps must be >= 1, got {steps!r}")
+    mn, mx = np.minimum, np.maximum
+    heading = np.asarray(heading_cmd, dtype=np.float64)
+    v_min, v_max = limits.v_min_m_s, limits.v_max_m_s
+    a_max, c_max = limits.a_t_max_m_s2, limits.climb_max_m_s
+    tau_h = max(limits.tau_heading_s, dt)
+    tau_v = max(limits.tau_speed_s, dt)
+    tau_a = max(limits.tau_alt_s, dt)
+    w_max, r_min, n_max = limits.w_max_rad_s, limits.r_min_m, limits.n_max_m_s2
+    speed_target = mn(mx(np.asarray(speed_cmd, dtype=np.float64), v_min), v_max)
+    alt_target = np.asarray(alt_cmd, dtype=np.float64)
+    t, q, psi, v, alt = state.t, state.q, state.psi, state.v, state.alt
+    p = state.p
+    for _ in range(steps):
+        # wrap(x) = pi - mod(pi - x, 2 pi), as `wrap`
+        turn = np.pi - np.mod(np.pi - (heading - psi), 2.0 * np.pi)
+        v_safe = mx(v, 1e-9)  # AirframeLimits.turn_rate_limit, inline
+        w_lim = mn(mn(w_max, v_safe / r_min), n_max / v_safe)
+        omega = mn(mx(turn / tau_h, -w_lim), w_lim)
+        accel = mn(mx((speed_target - v) / tau_v, -a_max), a_max)
+        v = mn(mx(v + accel * dt, v_min), v_max)
+        psi = np.pi - np.mod(np.pi - (psi + omega * dt), 2.0 * np.pi)
+        p = np.empty((v.shape[0], 2))
+        np.multiply(v, np.cos(psi), out=p[:, 0])
+        np.multiply(v, np.sin(psi), out=p[:, 1])
+        q = q + p * dt
+        climb = mn(mx((alt_target - alt) / tau_a, -c_max), c_max)
+        alt = alt + climb * dt
+        t = t + dt
     if active is not None and not np.all(active):
         keep = ~np.asarray(active, dtype=bool)
         q[keep], psi[keep], v[keep], alt[keep] = (
@@ -132,7 +161,7 @@ def fw_step(
             state.alt[keep],
         )
         p[keep] = state.p[keep]
-    return PlantState(state.t + dt, q, psi, v, alt, p)
+    return PlantState(t, q, psi, v, alt, p)
 
 
 def di_step(
@@ -180,21 +209,42 @@ class Contacts:
     aircraft: NDArray[np.intp]  # (L, 2)
 
 
+_TRIU: dict[int, tuple[NDArray[np.intp], NDArray[np.intp]]] = {}
+
+
+def _triu(n: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """np.triu_indices(n, k=1), cached by n (contacts runs every physics step)."""
+    iu = _TRIU.get(n)
+    if iu is None:
+        a, b = np.triu_indices(n, k=1)
+        iu = _TRIU[n] = (a.astype(np.intp), b.astype(np.intp))
+        if len(_TRIU) > 64:  # fleets change size rarely; keep the cache small
+            _TRIU.pop(next(iter(_TRIU)))
+    return iu
+
+
 def contacts(q: FloatArray, obstacles: ObstacleField, aircraft_contact_m: float) -> Contacts:
     """Collisions of eqs 21-22 in their operational form (spec section 2): z < r_o, s < d_coll."""
     q = np.asarray(q, dtype=np.float64)
     if obstacles.radius.size:
         d = q[:, None, :] - obstacles.centre[None, :, :]
-        z2 = np.sum(d * d, axis=2)
-        hit_o = np.argwhere(z2 < obstacles.radius[None, :] ** 2)
+        dx, dy = d[..., 0], d[..., 1]
+        z2 = dx * dx + dy * dy
+        hit_o = np.argwhere(z2 < obstacles.radius * obstacles.radius)
     else:
         hit_o = np.zeros((0, 2), dtype=np.intp)
     if q.shape[0] > 1:
-        dq = q[:, None, :] - q[None, :, :]
-        s2 = np.sum(dq * dq, axis=2)
-        iu = np.triu_indices(q.shape[0], k=1)
-        close = s2[iu] < aircraft_contact_m**2
-        hit_a = np.stack((iu[0][close], iu[1][close]), axis=1)
+        iu0, iu1 = _triu(q.shape[0])
+        dq = q[iu0] - q[iu1]
+        sx, sy = dq[:, 0], dq[:, 1]
+        close = _nz(sx * sx + sy * sy < aircraft_contact_m**2)
+        hit_a = np.empty((close.shape[0], 2), dtype=np.intp)
+        hit_a[:, 0] = iu0[close]
+        hit_a[:, 1] = iu1[close]
     else:
         hit_a = np.zeros((0, 2), dtype=np.intp)
-    return Contacts(hit_o.astype(np.intp), hit_a.astype(np.intp))
+    return Contacts(hit_o.astype(np.intp, copy=False), hit_a)
+
+
+def _nz(mask: BoolArray) -> NDArray[np.intp]:
+    return np.nonzero(mask)[0]
