@@ -453,8 +453,11 @@ class FormationService:
                     continue
                 try:
                     sample = await link.measure_timesync(sl.cfg.system_id, timeout_s=0.5)
-                except (LinkError, OSError):
-                    continue  # lost in transit: no sample
+                except asyncio.CancelledError:
+                    raise
+                except Exception as exc:  # lost in transit (or refused): no sample this time
+                    log.debug("%s: no TIMESYNC sample: %s", sl.cfg.id, exc)
+                    continue
                 rtt = sl.proxy.clock.vehicle_span(sample.rtt_ns * 1e-9)
                 sl.rtt_s = rtt if sl.rtt_s == 0.0 else 0.8 * sl.rtt_s + 0.2 * rtt
             await asyncio.sleep(0.25)
@@ -713,6 +716,8 @@ class FormationService:
         vn = np.zeros(n)
         age = np.zeros(n)
         ok = np.zeros(n, dtype=bool)
+        known = [s.rtt_s for s in self.slots if s.rtt_s > 0.0]
+        fleet_rtt = float(np.median(known)) if known else 0.0
         for s in self.slots:
             st = s.proxy.state
             if st is None:
@@ -725,8 +730,10 @@ class FormationService:
             psi[i], v[i] = st.course_rad, st.ground_speed_m_s
             ve[i], vn[i] = st.v_east_m_s, st.v_north_m_s
             # predicted to when this tick's setpoint takes effect: time since receipt plus
-            # the round trip (telemetry in, setpoint out), at most half a second
-            age[i] = min(a + s.rtt_s, 0.5)
+            # the round trip (telemetry in, setpoint out; the fleet's median until this
+            # aircraft has its own sample), at most half a second
+            rtt = s.rtt_s if s.rtt_s > 0.0 else fleet_rtt
+            age[i] = min(a + rtt, 0.5)
             ok[i] = True
             if count and (st.seq <= s.last_seq or a > self.config.stale_after_s):
                 s.stale_ticks += 1
