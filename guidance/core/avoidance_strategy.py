@@ -15,7 +15,14 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from guidance.core.kinematics import wrap
-from guidance.core.light_transmission import DENSE_PAIR_LIMIT, TWO_PI, Pairs, cone
+from guidance.core.light_transmission import (
+    DENSE_PAIR_LIMIT,
+    SMALL_AIRCRAFT_LIMIT,
+    SMALL_PAIR_LIMIT,
+    TWO_PI,
+    Pairs,
+    cone,
+)
 
 
 def _nz(mask: NDArray[np.bool_]) -> NDArray[np.intp]:
@@ -171,6 +178,8 @@ def look_ahead_blocked(
     n = q.shape[0]
     if pairs.k == 0:
         return np.zeros(n, dtype=bool)
+    if pairs.k <= SMALL_PAIR_LIMIT and n <= SMALL_AIRCRAFT_LIMIT:
+        return _look_ahead_blocked_small(q, goal, pairs, centre, r_av, dr_max_m)
     to_goal = goal - q
     dist = np.maximum(_norm(to_goal), 1e-12)
     end = q + np.minimum(1.0, dr_max_m / dist)[:, None] * to_goal
@@ -178,6 +187,43 @@ def look_ahead_blocked(
     hit = segment_point_distance(q[pairs.i], end[pairs.i], c) < r_av[pairs.o]
     hit &= _norm(goal[pairs.i] - c) > r_av[pairs.o]
     return np.bincount(pairs.i[hit], minlength=n) > 0
+
+
+def _look_ahead_blocked_small(
+    q: FloatArray,
+    goal: FloatArray,
+    pairs: Pairs,
+    centre: FloatArray,
+    r_av: FloatArray,
+    dr_max_m: float,
+) -> BoolArray:
+    """`look_ahead_blocked` in plain floats for few pairs (the same operations, bit for bit)."""
+    n = q.shape[0]
+    ql, gl, cl, rl = q.tolist(), goal.tolist(), centre.tolist(), r_av.tolist()
+    out = [False] * n
+    seg: dict[int, tuple[float, float, float]] = {}
+    for i, o in zip(pairs.i.tolist(), pairs.o.tolist(), strict=True):
+        if out[i]:
+            continue
+        q0, q1 = ql[i]
+        sg = seg.get(i)
+        if sg is None:
+            t0, t1 = gl[i][0] - q0, gl[i][1] - q1
+            dist = max(math.sqrt(t0 * t0 + t1 * t1), 1e-12)
+            f = min(1.0, dr_max_m / dist)
+            s0, s1 = (q0 + f * t0) - q0, (q1 + f * t1) - q1
+            sg = seg[i] = (s0, s1, max(s0 * s0 + s1 * s1, 1e-24))
+        s0, s1, s2 = sg
+        c0, c1 = cl[o]
+        w0, w1 = c0 - q0, c1 - q1
+        t = min(max((w0 * s0 + w1 * s1) / s2, 0.0), 1.0)
+        f0, f1 = (q0 + t * s0) - c0, (q1 + t * s1) - c1
+        r = rl[o]
+        if math.sqrt(f0 * f0 + f1 * f1) < r:
+            g0, g1 = gl[i][0] - c0, gl[i][1] - c1
+            if math.sqrt(g0 * g0 + g1 * g1) > r:
+                out[i] = True
+    return np.array(out, dtype=bool)
 
 
 @dataclass(frozen=True, slots=True)

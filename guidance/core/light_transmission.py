@@ -29,6 +29,10 @@ TWO_PI = 2.0 * math.pi
 # Pairs below this many (N * M) are found densely; above, with a k-d tree (bench/bench_tick.py).
 DENSE_PAIR_LIMIT = 4096
 _GROUP_STRIDE = 16.0  # > 3*pi: keeps per-aircraft cumulative maxima apart in one array
+# Up to this many pairs (and aircraft) the LTM runs in plain floats (`_ltm_small`): at N = 5
+# a numpy call's ~1-3 us overhead, not arithmetic, is the cost (bench/bench_tick.py).
+SMALL_PAIR_LIMIT = 48
+SMALL_AIRCRAFT_LIMIT = 64
 
 
 @dataclass(frozen=True, slots=True)
@@ -77,9 +81,7 @@ def near_pairs(
         d_all = q[:, None, :] - centre[None, :, :]
         z2 = d_all[..., 0] * d_all[..., 0] + d_all[..., 1] * d_all[..., 1]
         ii, oo = np.nonzero(z2 <= reach_m * reach_m)
-        d = d_all[ii, oo]
-        z = np.sqrt(z2[ii, oo])
-        return Pairs(ii.astype(np.intp), oo.astype(np.intp), d, z)
+        return Pairs(ii, oo, d_all[ii, oo], np.sqrt(z2[ii, oo]))
     tree_q = cKDTree(q)
     tree_c = cKDTree(centre)
     sdm = tree_q.sparse_distance_matrix(tree_c, reach_m, output_type="ndarray")
@@ -266,6 +268,23 @@ def light_transmission(
 ) -> LtmResult:
     """Eqs 1-7, Def. 1: free angle (n' = 0, 1, >= 2), distance factor and P for every aircraft."""
     n = q.shape[0]
+    if pairs.k <= SMALL_PAIR_LIMIT and n <= SMALL_AIRCRAFT_LIMIT:
+        return _ltm_small(q, heading, pairs, centre, d_lim, delta, dr_max_m, normalize)
+    return _ltm_vectorised(q, heading, pairs, centre, d_lim, delta, dr_max_m, normalize)
+
+
+def _ltm_vectorised(
+    q: FloatArray,
+    heading: FloatArray,
+    pairs: Pairs,
+    centre: FloatArray,
+    d_lim: FloatArray,
+    delta: float,
+    dr_max_m: float,
+    normalize: bool = True,
+) -> LtmResult:
+    """`light_transmission` over arrays (any size)."""
+    n = q.shape[0]
     beta, alpha = cone(pairs, d_lim)
     sector = max_free_sector(pairs.i, beta - alpha, 2.0 * alpha, n)
     dr = distance_to_gap(q, heading, pairs, centre, sector, dr_max_m)
@@ -273,6 +292,133 @@ def light_transmission(
     collided = np.bincount(pairs.i[inside], minlength=n) > 0 if pairs.k else np.zeros(n, dtype=bool)
     p = transmission(sector.angle, dr, sector.n_detected, collided, delta, dr_max_m, normalize)
     return LtmResult(p, sector.angle, dr, sector.n_detected, collided, sector)
+
+
+def _ltm_small(
+    q: FloatArray,
+    heading: FloatArray,
+    pairs: Pairs,
+    centre: FloatArray,
+    d_lim: FloatArray,
+    delta: float,
+    dr_max_m: float,
+    normalize: bool = True,
+) -> LtmResult:
+    """`_ltm_vectorised` in plain floats, bit for bit, for few pairs.
+
+    The same operations in the same order (max_free_sector's strided cumulative maximum
+    included); the transcendental functions stay in numpy (one call each), whose results
+    differ from libm's in the last bit.
+    """
+    n = q.shape[0]
+    angle = [TWO_PI] * n
+    a_idx = [-1] * n
+    b_idx = [-1] * n
+    start = [0.0] * n
+    count = [0] * n
+    dr = [dr_max_m] * n
+    collided = [False] * n
+    k = pairs.k
+    if k:
+        beta_a, alpha_a = cone(pairs, d_lim)
+        il = pairs.i.tolist()
+        ol = pairs.o.tolist()
+        zl = pairs.z.tolist()
+        dl = d_lim.tolist()
+        lo = [(b - a) % TWO_PI for b, a in zip(beta_a.tolist(), alpha_a.tolist(), strict=True)]
+        wd = (2.0 * alpha_a).tolist()
+        order = sorted(range(k), key=lambda j: (il[j], lo[j]))
+        cl = centre.tolist()
+        ql = q.tolist()
+        hl = heading.tolist()
+        g0 = 0
+        while g0 < k:
+            ai = il[order[g0]]
+            g1 = g0 + 1
+            while g1 < k and il[order[g1]] == ai:
+                g1 += 1
+            grp = order[g0:g1]
+            size = g1 - g0
+            key = ai * _GROUP_STRIDE
+            los = [lo[j] for j in grp]
+            ends = []
+            setters = []
+            cum = -math.inf
+            setter = 0
+            for m, j in enumerate(grp):
+                hk = (lo[j] + wd[j]) + key
+                if hk >= cum:
+                    cum = hk
+                    setter = m
+                ends.append(cum - key)
+                setters.append(setter)
+            ovf = ends[-1] - TWO_PI
+            s_last = setters[-1]
+            best_gap = -math.inf
+            best_a = best_b = 0
+            best_begin = 0.0
+            for m in range(size):
+                e = ends[m]
+                if ovf > e:
+                    begin, ga = ovf, s_last
+                else:
+                    begin, ga = e, setters[m]
+                if m == size - 1:
+                    gap, gb, begin = (los[0] + TWO_PI) - e, 0, e
+                else:
+                    gap, gb = los[m + 1] - begin, m + 1
+                if gap >= best_gap:
+                    best_gap, best_a, best_b, best_begin = gap, ga, gb, begin
+            angle[ai] = min(max(best_gap, 0.0), TWO_PI)
+            pa, pb = grp[best_a], grp[best_b]
+            a_idx[ai], b_idx[ai] = pa, pb
+            start[ai] = best_begin % TWO_PI
+            count[ai] = size
+            collided[ai] = any(zl[j] <= dl[ol[j]] for j in grp)
+            # eq 5 with D9 (distance_to_gap)
+            if pa == pb:
+                dr[ai] = min(max(zl[pa], 0.0), dr_max_m)
+            else:
+                oa, ob = ol[pa], ol[pb]
+                if oa == ob:
+                    value = zl[pa]
+                else:
+                    ca0, ca1 = cl[oa]
+                    seg0, seg1 = cl[ob][0] - ca0, cl[ob][1] - ca1
+                    qi0, qi1 = ql[ai]
+                    h0, h1 = math.cos(hl[ai]), math.sin(hl[ai])
+                    w0, w1 = ca0 - qi0, ca1 - qi1
+                    den = h0 * (-seg1) - h1 * (-seg0)
+                    ok = abs(den) > 1e-12
+                    safe = den if ok else 1.0
+                    t = (w0 * (-seg1) - w1 * (-seg0)) / safe
+                    sr = (h0 * w1 - h1 * w0) / safe
+                    if ok and t >= 0.0 and sr >= 0.0 and sr <= 1.0:
+                        value = abs(t)
+                    else:
+                        seg2 = max(seg0 * seg0 + seg1 * seg1, 1e-24)
+                        sf = min(max(-(w0 * seg0 + w1 * seg1) / seg2, 0.0), 1.0)
+                        f0 = (ca0 + sf * seg0) - qi0
+                        f1 = (ca1 + sf * seg1) - qi1
+                        value = math.sqrt(f0 * f0 + f1 * f1)
+                dr[ai] = min(max(value, 0.0), dr_max_m)
+            g0 = g1
+    # eqs 3-7 (transmission)
+    drc = [min(max(x, 0.0), dr_max_m) for x in dr]
+    if normalize:
+        xi = np.exp(np.array([-delta * (dr_max_m - x) for x in drc])).tolist()
+    else:
+        xi = np.exp(np.array([delta * x for x in drc])).tolist()
+    p = [
+        0.0 if hit else (1.0 if c == 0 else min(max(a, 0.0), TWO_PI) / TWO_PI * x)
+        for a, x, c, hit in zip(angle, xi, count, collided, strict=True)
+    ]
+    ang = np.array(angle)
+    cnt = np.array(count, dtype=np.intp)
+    sector = FreeSector(
+        ang, np.array(a_idx, dtype=np.intp), np.array(b_idx, dtype=np.intp), np.array(start), cnt
+    )
+    return LtmResult(np.array(p), ang, np.array(dr), cnt, np.array(collided, dtype=bool), sector)
 
 
 def filter_transmission(p_f: FloatArray, p: FloatArray, dt_s: float, tau_s: float) -> FloatArray:
