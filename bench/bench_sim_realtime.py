@@ -110,8 +110,8 @@ def main() -> None:
         f.write(f"\n## vehicle_sim: {N} aircraft in one process, real time ({stamp})\n\n")
         f.write(
             "`.venv/bin/python bench/bench_sim_realtime.py` - 50 Hz GLOBAL_POSITION_INT"
-            " and ATTITUDE per aircraft, LOCAL_POSITION_NED at 10 Hz, plus the 1-4 Hz streams; 20 Hz"
-            " position setpoints into every aircraft from a separate load process (uvloop);"
+            " and ATTITUDE per aircraft, LOCAL_POSITION_NED at 10 Hz, plus the 1-4 Hz streams;"
+            " 20 Hz position setpoints into every aircraft from a separate load process (uvloop);"
             f" {wall:.0f} s measured after 1 s warm-up. Load average"
             f" {load:.1f}: other helpers' work shared the 2 cores.\n\n"
         )
