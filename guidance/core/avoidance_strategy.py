@@ -37,6 +37,7 @@ BoolArray = NDArray[np.bool_]
 EXACT_TIE_RAD = 1e-6  # angles closer than this are an exact tie: CCW (left) wins (spec 1.8)
 KIND_GAP = 0
 KIND_OPEN = 1
+SMALL_OBSTACLE_LIMIT = 128  # the plain-float E1 path tests dead ends against every obstacle
 
 
 def _norm(v: FloatArray) -> FloatArray:
@@ -319,6 +320,26 @@ def candidates(
     Open sectors (one FOV limit): direction = the obstacle edge, P_k = |S|/2pi,
     sub-goal q + l_e e(phi_e) with l_e = sqrt(z^2 - r_av^2) + r_av.
     """
+    if (
+        pairs.k <= SMALL_PAIR_LIMIT
+        and q.shape[0] <= SMALL_AIRCRAFT_LIMIT
+        and centre.shape[0] <= 128
+    ):
+        return _candidates_small(
+            q,
+            psi_ref,
+            rows,
+            pairs,
+            centre,
+            d_lim,
+            r_av,
+            fov,
+            delta,
+            dr_max_m,
+            r_min_m,
+            l_b_m,
+            subgoal_margin_m,
+        )
     sel = rows[pairs.i]
     if not (sel).any():
         e_i = np.zeros(0, dtype=np.intp)
@@ -409,6 +430,8 @@ def select(
 
     Returns (chosen candidate row per aircraft, -1 if none; side of the choice, +1 / -1).
     """
+    if cand.aircraft.shape[0] <= 4 * SMALL_PAIR_LIMIT and n <= SMALL_AIRCRAFT_LIMIT:
+        return _select_small(cand, n, heading, psi_ref, side, tie_tolerance)
     chosen = np.full(n, -1, dtype=np.intp)
     chosen_side = np.zeros(n, dtype=np.intp)
     ok = _nz(cand.admissible)
@@ -440,3 +463,268 @@ def select(
     chosen[air[pick]] = ok[pick]
     chosen_side[air[pick]] = cside[pick]
     return chosen, chosen_side
+
+
+def _wrap1(x: float) -> float:
+    """`wrap` of one float (the same operations)."""
+    return math.pi - ((math.pi - x) % TWO_PI)
+
+
+def _empty_candidates() -> Candidates:
+    e_i = np.zeros(0, dtype=np.intp)
+    e_f = np.zeros(0)
+    return Candidates(e_i, e_i, e_f, e_f, np.zeros((0, 2)), np.zeros(0, bool), e_f)
+
+
+def _candidates_small(
+    q: FloatArray,
+    psi_ref: FloatArray,
+    rows: BoolArray,
+    pairs: Pairs,
+    centre: FloatArray,
+    d_lim: FloatArray,
+    r_av: FloatArray,
+    fov: float,
+    delta: float,
+    dr_max_m: float,
+    r_min_m: float,
+    l_b_m: float,
+    subgoal_margin_m: float,
+) -> Candidates:
+    """`candidates` in plain floats for few pairs, bit for bit (tests/core/test_fast_paths.py).
+
+    The same operations in the same order as candidates, _linear_sectors, gap_admissible
+    and dead_end; arctan2, arcsin, arccos and exp stay in numpy (one call each over all
+    rows), whose results differ from libm's in the last bit.
+    """
+    il = pairs.i.tolist()
+    rl = rows.tolist()
+    sel = [j for j in range(pairs.k) if rl[il[j]]]
+    if not sel:
+        return _empty_candidates()
+    beta_a, alpha_a = cone(pairs, r_av)  # elementwise: the same values as on the subset
+    beta, alpha = beta_a.tolist(), alpha_a.tolist()
+    pr = psi_ref.tolist()
+    # intervals (pair index, lo, hi) relative to psi_ref, the +-pi copies, clipped to the FOV
+    src: list[int] = []
+    lo_l: list[float] = []
+    hi_l: list[float] = []
+    raw = []
+    for j in sel:
+        rel = _wrap1(beta[j] - pr[il[j]])
+        raw.append((j, rel - alpha[j], rel + alpha[j]))
+    if fov > 0.5 * math.pi:
+        raw += [(j, lo - TWO_PI, hi - TWO_PI) for j, lo, hi in raw if hi > math.pi] + [
+            (j, lo + TWO_PI, hi + TWO_PI) for j, lo, hi in raw if lo < -math.pi
+        ]
+    for j, lo, hi in raw:
+        lo, hi = max(lo, -fov), min(hi, fov)
+        if hi > lo:
+            src.append(j)
+            lo_l.append(lo)
+            hi_l.append(hi)
+    n_int = len(src)
+    if n_int == 0:
+        return _empty_candidates()
+    ai_l = [il[j] for j in src]
+    # _linear_sectors: per aircraft, merged intervals; sectors in order low-open, gaps, up-open
+    order = sorted(range(n_int), key=lambda x: (ai_l[x], lo_l[x]))
+    air: list[int] = []
+    lower: list[int] = []
+    upper: list[int] = []
+    start: list[float] = []
+    stop: list[float] = []
+    kind: list[int] = []
+    g0 = 0
+    while g0 < n_int:
+        a = ai_l[order[g0]]
+        g1 = g0 + 1
+        while g1 < n_int and ai_l[order[g1]] == a:
+            g1 += 1
+        grp = order[g0:g1]
+        key = a * 16.0 + 8.0
+        cum = -math.inf
+        setter = 0
+        ends = []
+        setters = []
+        for x in grp:
+            hk = hi_l[x] + key
+            if hk >= cum:
+                cum = hk
+                setter = x
+            ends.append(cum - key)
+            setters.append(setter)
+        if lo_l[grp[0]] > -fov:
+            air.append(a)
+            lower.append(-1)
+            upper.append(grp[0])
+            start.append(-fov)
+            stop.append(lo_l[grp[0]])
+            kind.append(KIND_OPEN)
+        for m in range(len(grp) - 1):
+            if lo_l[grp[m + 1]] - ends[m] > 0.0:
+                air.append(a)
+                lower.append(setters[m])
+                upper.append(grp[m + 1])
+                start.append(ends[m])
+                stop.append(lo_l[grp[m + 1]])
+                kind.append(KIND_GAP)
+        if ends[-1] < fov:
+            air.append(a)
+            lower.append(setters[-1])
+            upper.append(-1)
+            start.append(ends[-1])
+            stop.append(fov)
+            kind.append(KIND_OPEN)
+        g0 = g1
+    c_n = len(air)
+    width = [b - a for a, b in zip(start, stop, strict=True)]
+    ql, cl, dl, ol = q.tolist(), centre.tolist(), d_lim.tolist(), pairs.o.tolist()
+    zl, ravl = pairs.z.tolist(), r_av.tolist()
+    direction = [0.0] * c_n
+    subgoal = [(0.0, 0.0)] * c_n
+    admissible = [True] * c_n
+    bounds = [(-1, -1)] * c_n
+    expo = [0.0] * c_n  # the distance factor's exponent per row
+    gaps = [r for r in range(c_n) if kind[r] == KIND_GAP]
+    if gaps:
+        geo = []
+        at_y: list[float] = []
+        at_x: list[float] = []
+        cos_arg: list[float] = []
+        for r in gaps:
+            oa, ob = ol[src[lower[r]]], ol[src[upper[r]]]
+            q0, q1 = ql[air[r]]
+            ca0, ca1 = cl[oa]
+            ab0, ab1 = cl[ob][0] - ca0, cl[ob][1] - ca1
+            da, db = dl[oa], dl[ob]
+            dist = max(math.sqrt(ab0 * ab0 + ab1 * ab1), 1e-12)
+            e0, e1 = ab0 / dist, ab1 / dist
+            g = dist - da - db
+            mid0, mid1 = ca0 + (da + 0.5 * g) * e0, ca1 + (da + 0.5 * g) * e1
+            n0, n1 = -e1, e0
+            tm0, tm1 = mid0 - q0, mid1 - q1
+            if n0 * tm0 + n1 * tm1 < 0.0:
+                n0, n1 = -n0, -n1
+            hn = max(math.sqrt(tm0 * tm0 + tm1 * tm1), 1e-12)
+            h0, h1 = tm0 / hn, tm1 / hn
+            at_y.append(h0 * e0 + h1 * e1)
+            at_x.append(h0 * n0 + h1 * n1)
+            ell = max(0.5 * g, 0.0)
+            for d in (db, da):  # kappa: theta_1 from b, theta_2 from a
+                if ell + d <= 0.0 or not r_min_m > 0.0:
+                    raise ValueError("kappa: need l + d > 0 and R_min > 0")
+                kap = (2.0 * r_min_m * d - ell * ell - 2.0 * ell * d) / (2.0 * r_min_m * (ell + d))
+                cos_arg.append(min(max(kap, -1.0), 1.0))
+            geo.append((oa, ob, q0, q1, g, mid0, mid1, n0, n1))
+        for _, _, q0, q1, _, mid0, mid1, _, _ in geo:
+            at_y.append(mid1 - q1)
+            at_x.append(mid0 - q0)
+        ang = np.arctan2(np.array(at_y), np.array(at_x)).tolist()
+        acs = np.arccos(np.array(cos_arg)).tolist()
+        n_g = len(gaps)
+        for k_g, (r, (oa, ob, q0, q1, g, mid0, mid1, n0, n1)) in enumerate(
+            zip(gaps, geo, strict=True)
+        ):
+            theta = ang[k_g]
+            theta1, theta2 = acs[2 * k_g], -acs[2 * k_g + 1]
+            ok = g > 0.0 and theta <= theta1 and theta >= theta2
+            if ok:  # D18 dead end: [M, M + L_b n] meets a limit circle other than a's, b's
+                p1_0, p1_1 = mid0 + l_b_m * n0, mid1 + l_b_m * n1
+                s0, s1 = p1_0 - mid0, p1_1 - mid1
+                s2 = max(s0 * s0 + s1 * s1, 1e-24)
+                for o, (c0, c1) in enumerate(cl):
+                    if o in (oa, ob):
+                        continue
+                    w0, w1 = c0 - mid0, c1 - mid1
+                    t = min(max((w0 * s0 + w1 * s1) / s2, 0.0), 1.0)
+                    f0, f1 = (mid0 + t * s0) - c0, (mid1 + t * s1) - c1
+                    if math.sqrt(f0 * f0 + f1 * f1) < dl[o]:
+                        ok = False
+                        break
+            admissible[r] = ok and oa != ob
+            bounds[r] = (oa, ob)
+            dm0, dm1 = mid0 - q0, mid1 - q1
+            dist_m = min(max(math.sqrt(dm0 * dm0 + dm1 * dm1), 0.0), dr_max_m)
+            expo[r] = -delta * (dr_max_m - dist_m)
+            subgoal[r] = (mid0 + subgoal_margin_m * n0, mid1 + subgoal_margin_m * n1)
+            direction[r] = ang[n_g + k_g]
+    for r in range(c_n):
+        if kind[r] == KIND_GAP:
+            continue
+        if lower[r] < 0:
+            edge_rel, edge = stop[r], upper[r]
+        else:
+            edge_rel, edge = start[r], lower[r]
+        j = src[edge]
+        phi = _wrap1(pr[air[r]] + edge_rel)
+        z_e = zl[j]
+        r_e = ravl[ol[j]]
+        ell = math.sqrt(max(z_e * z_e - r_e * r_e, 0.0)) + r_e
+        # the eqs 4-5 distance factor on open sectors: see `candidates`
+        expo[r] = -delta * (dr_max_m - min(max(z_e, 0.0), dr_max_m))
+        direction[r] = phi
+        q0, q1 = ql[air[r]]
+        subgoal[r] = (q0 + ell * math.cos(phi), q1 + ell * math.sin(phi))
+    xi = np.exp(np.array(expo)).tolist()
+    p = [w / TWO_PI * x for w, x in zip(width, xi, strict=True)]
+    return Candidates(
+        np.array(air, dtype=np.intp),
+        np.array(kind, dtype=np.intp),
+        np.array(direction),
+        np.array(p),
+        np.array(subgoal).reshape(c_n, 2),
+        np.array(admissible, dtype=bool),
+        np.array(width),
+        np.array(bounds, dtype=np.intp).reshape(c_n, 2),
+    )
+
+
+def _select_small(
+    cand: Candidates,
+    n: int,
+    heading: FloatArray,
+    psi_ref: FloatArray,
+    side: IntArray,
+    tie_tolerance: float,
+) -> tuple[IntArray, IntArray]:
+    """`select` in plain floats for few candidates (the same operations, bit for bit)."""
+    adm = cand.admissible.tolist()
+    ok = [r for r in range(len(adm)) if adm[r]]
+    chosen = [-1] * n
+    chosen_side = [0] * n
+    if ok:
+        air_l = cand.aircraft.tolist()
+        dl = cand.direction.tolist()
+        pl = cand.p.tolist()
+        pr, hl, sl = psi_ref.tolist(), heading.tolist(), side.tolist()
+        rows = []
+        has_side = [False] * n
+        for r in ok:
+            a = air_l[r]
+            cs = 1 if _wrap1(dl[r] - pr[a]) >= 0.0 else -1
+            on = sl[a] == 0 or cs == sl[a]
+            has_side[a] = has_side[a] or on
+            rows.append((r, a, cs, on))
+        rows = [x for x in rows if x[3] or not has_side[x[1]]]
+        best = [-math.inf] * n
+        for r, a, _, _ in rows:
+            if pl[r] > best[a]:
+                best[a] = pl[r]
+        rows = [x for x in rows if pl[x[0]] >= (1.0 - tie_tolerance) * best[x[1]]]
+        rel_v = [_wrap1(dl[x[0]] - hl[x[1]]) for x in rows]
+        dmin = [math.inf] * n
+        for x, rv in zip(rows, rel_v, strict=True):
+            if abs(rv) < dmin[x[1]]:
+                dmin[x[1]] = abs(rv)
+        top: dict[int, tuple[float, int, int]] = {}
+        for x, rv in zip(rows, rel_v, strict=True):
+            r, a, cs, _ = x
+            # exact tie: the most counter-clockwise direction (largest signed angle) wins,
+            # the later row among equal angles (as the stable lexsort of `select`)
+            if abs(rv) <= dmin[a] + EXACT_TIE_RAD and (a not in top or rv >= top[a][0]):
+                top[a] = (rv, r, cs)
+        for a, (_, r, cs) in top.items():
+            chosen[a] = r
+            chosen_side[a] = cs
+    return np.array(chosen, dtype=np.intp), np.array(chosen_side, dtype=np.intp)

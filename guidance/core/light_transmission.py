@@ -403,16 +403,16 @@ def _ltm_small(
                         value = math.sqrt(f0 * f0 + f1 * f1)
                 dr[ai] = min(max(value, 0.0), dr_max_m)
             g0 = g1
-    # eqs 3-7 (transmission)
-    drc = [min(max(x, 0.0), dr_max_m) for x in dr]
-    if normalize:
-        xi = np.exp(np.array([-delta * (dr_max_m - x) for x in drc])).tolist()
-    else:
-        xi = np.exp(np.array([delta * x for x in drc])).tolist()
-    p = [
-        0.0 if hit else (1.0 if c == 0 else min(max(a, 0.0), TWO_PI) / TWO_PI * x)
-        for a, x, c, hit in zip(angle, xi, count, collided, strict=True)
-    ]
+    # eqs 3-7 (transmission); dr is already in [0, dr_max], and P = 1 where n' = 0
+    seen = [i for i in range(n) if count[i] and not collided[i]]
+    p = [0.0 if hit else 1.0 for hit in collided]
+    if seen:
+        if normalize:
+            xi = np.exp(np.array([-delta * (dr_max_m - dr[i]) for i in seen])).tolist()
+        else:
+            xi = np.exp(np.array([delta * dr[i] for i in seen])).tolist()
+        for i, x in zip(seen, xi, strict=True):
+            p[i] = min(max(angle[i], 0.0), TWO_PI) / TWO_PI * x
     ang = np.array(angle)
     cnt = np.array(count, dtype=np.intp)
     sector = FreeSector(
@@ -426,8 +426,11 @@ def filter_transmission(p_f: FloatArray, p: FloatArray, dt_s: float, tau_s: floa
     if not (math.isfinite(dt_s) and dt_s >= 0.0) or not tau_s > 0.0:
         raise ValueError(f"filter_transmission: need dt >= 0 and tau > 0, got {dt_s}, {tau_s}")
     gain = min(1.0, dt_s / tau_s)
-    out = p_f + gain * (p - p_f)
-    return np.where(p <= 0.0, 0.0, out)
+    out: FloatArray = np.asarray(p_f + gain * (p - p_f), dtype=np.float64)
+    if out.ndim == 0:
+        return np.where(p <= 0.0, 0.0, out)
+    out[np.asarray(p) <= 0.0] = 0.0  # np.where(p <= 0, 0, out) without its cost on tiny arrays
+    return out
 
 
 def ltm_weights(
@@ -439,6 +442,5 @@ def ltm_weights(
     """
     pf = np.maximum(p_f, p_floor)
     w1 = 1.0 + k_p[:, 0] * p_f
-    w2 = np.minimum(w_cap, 1.0 + k_p[:, 1] / pf)
-    w3 = np.minimum(w_cap, 1.0 + k_p[:, 2] / pf)
-    return w1, w2, w3
+    w23 = np.minimum(w_cap, 1.0 + k_p[:, 1:] / pf[:, None])  # w2 and w3 in one pass
+    return w1, w23[:, 0], w23[:, 1]
