@@ -1,0 +1,231 @@
+"""The plain-float fast paths for small fleets give the vectorised results bit for bit.
+
+At N = 5 a numpy call's overhead, not arithmetic, is the cost of a tick, so the LTM, the E1
+look-ahead, the E1 candidates and the Situation-3 selection have plain-float versions used
+below SMALL_PAIR_LIMIT pairs; the vectorised versions (used above it) are the reference
+here: on random inputs and on every state along the S1 mission, all outputs must be equal.
+vehicle_sim.world's fw_steps (k steps in one call) and contacts are checked against k
+fw_step calls and a plain double loop.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from guidance.core import avoidance_strategy as avs
+from guidance.core import formation_law as fl
+from guidance.core import light_transmission as lt
+from vehicle_sim.world import AirframeLimits, ObstacleField, PlantState, contacts, fw_step, fw_steps
+
+CAND_FIELDS = ("aircraft", "kind", "direction", "p", "subgoal", "admissible", "width", "bounds")
+LTM_FIELDS = ("p", "free_angle", "delta_r", "n_detected", "collided")
+SECTOR_FIELDS = ("angle", "a", "b", "start", "n_detected")
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b)
+
+
+@pytest.fixture
+def vectorised(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Force the public functions onto their vectorised paths."""
+    monkeypatch.setattr(lt, "SMALL_PAIR_LIMIT", -1)
+    monkeypatch.setattr(avs, "SMALL_PAIR_LIMIT", -1)
+
+
+def _field(rng: np.random.Generator, trial: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    n, m = int(rng.integers(1, 7)), int(rng.integers(1, 10))
+    span = float(rng.choice([3.0, 5.0, 9.0]))
+    q = rng.uniform(-span, span, (n, 2))
+    centre = rng.uniform(-span, span, (m, 2))
+    if trial % 6 == 0 and m > 1:
+        centre[1] = centre[0]  # a duplicated obstacle: a = b cases, zero-width gaps
+    if trial % 7 == 0:
+        q[0] = centre[0]  # an aircraft at an obstacle centre
+    return q, centre, rng.uniform(0.2, 1.6, m)
+
+
+def _pairs(rng: np.random.Generator, trial: int, q: np.ndarray, centre: np.ndarray) -> lt.Pairs:
+    pairs = lt.near_pairs(q, centre, 5.0)
+    if trial % 3 == 0 and pairs.k > 1:  # E1's pair lists (frozen aircraft appended) are unsorted
+        perm = rng.permutation(pairs.k)
+        pairs = lt.Pairs(pairs.i[perm], pairs.o[perm], pairs.d[perm], pairs.z[perm])
+    return pairs
+
+
+def test_small_ltm_equals_vectorised_on_random_fields() -> None:
+    rng = np.random.default_rng(7)
+    detected = 0
+    for trial in range(1500):
+        q, centre, d_lim = _field(rng, trial)
+        heading = rng.uniform(-4.0, 4.0, q.shape[0])
+        pairs = _pairs(rng, trial, q, centre)
+        detected += int(pairs.k >= 2)
+        for normalize in (True, False):
+            ref = lt._ltm_vectorised(q, heading, pairs, centre, d_lim, 0.45, 5.0, normalize)
+            got = lt._ltm_small(q, heading, pairs, centre, d_lim, 0.45, 5.0, normalize)
+            for f in LTM_FIELDS:
+                assert _same(getattr(ref, f), getattr(got, f)), (trial, f)
+            for f in SECTOR_FIELDS:
+                assert _same(getattr(ref.sector, f), getattr(got.sector, f)), (trial, f)
+    assert detected > 500  # the cases exercise the merging, not only n' = 0 or 1
+
+
+def test_small_e1_equals_vectorised_on_random_fields(vectorised: None) -> None:
+    rng = np.random.default_rng(11)
+    gap_rows = admitted = chosen = 0
+    for trial in range(1500):
+        q, centre, d_lim = _field(rng, trial)
+        n = q.shape[0]
+        r_av = d_lim + 0.25
+        psi_ref = rng.uniform(-4.0, 4.0, n)
+        if trial % 8 == 0:
+            psi_ref = np.round(psi_ref * 4.0) / 4.0
+        heading = psi_ref + rng.normal(0.0, 1.0, n)
+        goal = rng.uniform(-8.0, 8.0, (n, 2))
+        if trial % 4 == 0:
+            goal[0] = centre[0]  # a goal inside an avoidance disc
+        rows = rng.random(n) < 0.8
+        pairs = _pairs(rng, trial, q, centre)
+        assert _same(
+            avs.look_ahead_blocked(q, goal, pairs, centre, r_av, 5.0),
+            avs._look_ahead_blocked_small(q, goal, pairs, centre, r_av, 5.0),
+        )
+        fov = 0.5 * math.pi if trial % 2 else math.pi
+        r_min = float(rng.choice([0.5, 1.0, 2.0]))
+        args = (q, psi_ref, rows, pairs, centre, d_lim, r_av, fov, 0.45, 5.0, r_min, 2.0, 0.5)
+        ref = avs.candidates(*args)
+        got = avs._candidates_small(*args)
+        for f in CAND_FIELDS:
+            assert _same(getattr(ref, f), getattr(got, f)), (trial, f)
+        side = rng.integers(-1, 2, n).astype(np.intp)
+        tie = float(rng.choice([0.0, 0.02, 0.3]))
+        sel_ref = avs.select(ref, n, heading, psi_ref, side, tie)
+        sel_got = avs._select_small(ref, n, heading, psi_ref, side, tie)
+        assert _same(sel_ref[0], sel_got[0]) and _same(sel_ref[1], sel_got[1]), trial
+        gap_rows += int(np.sum(ref.kind == avs.KIND_GAP))
+        admitted += int(np.sum(ref.admissible & (ref.kind == avs.KIND_GAP)))
+        chosen += int(np.sum(sel_ref[0] >= 0))
+    assert gap_rows > 500 and admitted > 100 and chosen > 500
+
+
+def test_fast_paths_equal_vectorised_along_the_s1_mission(monkeypatch: pytest.MonkeyPatch) -> None:
+    from guidance.core.params import Method
+    from guidance.mission import load_mission
+    from guidance.simulate import simulate
+
+    calls = {"ltm": 0, "cand": 0, "look": 0, "select": 0}
+    fast_ltm, fast_look = lt.light_transmission, avs.look_ahead_blocked
+    fast_cand, fast_select = avs.candidates, avs.select
+
+    def vec(fn, *a, **k):
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(lt, "SMALL_PAIR_LIMIT", -1)
+            mp.setattr(avs, "SMALL_PAIR_LIMIT", -1)
+            mp.setattr(avs, "SMALL_AIRCRAFT_LIMIT", -1)
+            return fn(*a, **k)
+
+    def ltm(*a):
+        got, ref = fast_ltm(*a), vec(fast_ltm, *a)
+        assert all(_same(getattr(ref, f), getattr(got, f)) for f in LTM_FIELDS)
+        calls["ltm"] += 1
+        return got
+
+    def look(*a):
+        got, ref = fast_look(*a), vec(fast_look, *a)
+        assert _same(ref, got)
+        calls["look"] += 1
+        return got
+
+    def cand(*a):
+        got, ref = fast_cand(*a), vec(fast_cand, *a)
+        assert all(_same(getattr(ref, f), getattr(got, f)) for f in CAND_FIELDS)
+        calls["cand"] += 1
+        return got
+
+    def select(*a):
+        got, ref = fast_select(*a), vec(fast_select, *a)
+        assert _same(ref[0], got[0]) and _same(ref[1], got[1])
+        calls["select"] += 1
+        return got
+
+    monkeypatch.setattr(fl, "light_transmission", ltm)
+    monkeypatch.setattr(avs, "look_ahead_blocked", look)
+    monkeypatch.setattr(avs, "candidates", cand)
+    monkeypatch.setattr(avs, "select", select)
+    mission = load_mission("missions/paper-fig8-obstacles.yaml")
+    traj = simulate(mission.to_scenario(method=Method.LTM_APF))
+    assert np.all(np.isfinite(traj.arrival_t))
+    assert calls["ltm"] == traj.t.shape[0] and min(calls.values()) > 50
+
+
+def _fw_ref(state: PlantState, h: np.ndarray, sp: np.ndarray, alt: np.ndarray, lim, dt: float):
+    """One fw_step per aircraft in plain floats (the formula of vehicle_sim.world.fw_step)."""
+    rows = []
+    for i in range(state.n):
+        psi, v, a = float(state.psi[i]), float(state.v[i]), float(state.alt[i])
+        turn = math.pi - ((math.pi - (h[i] - psi)) % (2.0 * math.pi))
+        vs = max(v, 1e-9)
+        w = min(min(lim.w_max_rad_s, vs / lim.r_min_m), lim.n_max_m_s2 / vs)
+        omega = min(max(turn / max(lim.tau_heading_s, dt), -w), w)
+        target = min(max(sp[i], lim.v_min_m_s), lim.v_max_m_s)
+        acc = min(max((target - v) / max(lim.tau_speed_s, dt), -lim.a_t_max_m_s2), lim.a_t_max_m_s2)
+        v = min(max(v + acc * dt, lim.v_min_m_s), lim.v_max_m_s)
+        psi = math.pi - ((math.pi - (psi + omega * dt)) % (2.0 * math.pi))
+        climb = (alt[i] - a) / max(lim.tau_alt_s, dt)
+        climb = min(max(climb, -lim.climb_max_m_s), lim.climb_max_m_s)
+        x = state.q[i, 0] + v * math.cos(psi) * dt
+        y = state.q[i, 1] + v * math.sin(psi) * dt
+        rows.append((x, y, psi, v, a + climb * dt))
+    return np.array(rows)
+
+
+def test_fw_steps_equal_repeated_fw_step_and_the_plain_formula() -> None:
+    rng = np.random.default_rng(1)
+    lim = AirframeLimits()
+    for trial in range(300):
+        n = int(rng.integers(1, 30))
+        st = PlantState.initial(
+            rng.uniform(-20, 20, (n, 2)), rng.uniform(-4, 4, n), rng.uniform(0, 8, n),
+            rng.uniform(0, 60, n), t=float(rng.uniform(0, 10)),
+        )  # fmt: skip
+        h, sp, al = rng.uniform(-7, 7, n), rng.uniform(-1, 9, n), rng.uniform(0, 80, n)
+        active = None if trial % 3 == 0 else rng.random(n) < 0.7
+        dt = float(rng.choice([0.01, 0.005, 0.1]))
+        steps = int(rng.integers(1, 7))
+        ref = st
+        for _ in range(steps):
+            ref = fw_step(ref, h, sp, al, lim, dt, active=active)
+        got = fw_steps(st, h, sp, al, lim, dt, steps, active=active)
+        assert got.t == ref.t
+        for f in ("q", "psi", "v", "alt", "p"):
+            assert _same(getattr(ref, f), getattr(got, f)), (trial, f)
+        one = fw_step(st, h, sp, al, lim, dt)
+        plain = _fw_ref(st, h, sp, al, lim, dt)
+        got1 = np.column_stack((one.q, one.psi, one.v, one.alt))
+        assert np.allclose(got1, plain, rtol=0.0, atol=1e-12), trial
+    with pytest.raises(ValueError, match="steps"):
+        fw_steps(st, h, sp, al, lim, 0.01, 0)
+
+
+def test_contacts_equal_a_plain_double_loop() -> None:
+    rng = np.random.default_rng(2)
+    for _ in range(300):
+        n, m = int(rng.integers(0, 25)), int(rng.integers(0, 12))
+        q = rng.uniform(-10, 10, (n, 2))
+        field = ObstacleField(rng.uniform(-10, 10, (m, 2)), rng.uniform(0.3, 5.0, m))
+        c = contacts(q, field, 3.0)
+        obs = [
+            (i, o)
+            for i in range(n)
+            for o in range(m)
+            if math.dist(q[i], field.centre[o]) < field.radius[o]
+        ]
+        near = [(i, j) for i in range(n) for j in range(i + 1, n) if math.dist(q[i], q[j]) < 3.0]
+        assert c.obstacle.dtype == np.intp and c.aircraft.dtype == np.intp
+        assert c.obstacle.shape[1] == 2 and c.aircraft.shape[1] == 2
+        assert sorted(map(tuple, c.obstacle.tolist())) == obs
+        assert c.aircraft.tolist() == [list(x) for x in near]
