@@ -37,7 +37,8 @@ BoolArray = NDArray[np.bool_]
 EXACT_TIE_RAD = 1e-6  # angles closer than this are an exact tie: CCW (left) wins (spec 1.8)
 KIND_GAP = 0
 KIND_OPEN = 1
-SMALL_OBSTACLE_LIMIT = 128  # the plain-float E1 path tests dead ends against every obstacle
+# up to this many obstacles the plain-float E1 path tests a dead end against each in a loop
+_DEAD_END_LOOP_LIMIT = 16
 
 
 def _norm(v: FloatArray) -> FloatArray:
@@ -320,11 +321,7 @@ def candidates(
     Open sectors (one FOV limit): direction = the obstacle edge, P_k = |S|/2pi,
     sub-goal q + l_e e(phi_e) with l_e = sqrt(z^2 - r_av^2) + r_av.
     """
-    if (
-        pairs.k <= SMALL_PAIR_LIMIT
-        and q.shape[0] <= SMALL_AIRCRAFT_LIMIT
-        and centre.shape[0] <= 128
-    ):
+    if pairs.k <= SMALL_PAIR_LIMIT and q.shape[0] <= SMALL_AIRCRAFT_LIMIT:
         return _candidates_small(
             q,
             psi_ref,
@@ -623,13 +620,16 @@ def _candidates_small(
         ang = np.arctan2(np.array(at_y), np.array(at_x)).tolist()
         acs = np.arccos(np.array(cos_arg)).tolist()
         n_g = len(gaps)
+        deferred: list[tuple[int, int, int, float, float, float, float]] = []
         for k_g, (r, (oa, ob, q0, q1, g, mid0, mid1, n0, n1)) in enumerate(
             zip(gaps, geo, strict=True)
         ):
             theta = ang[k_g]
             theta1, theta2 = acs[2 * k_g], -acs[2 * k_g + 1]
             ok = g > 0.0 and theta <= theta1 and theta >= theta2
-            if ok:  # D18 dead end: [M, M + L_b n] meets a limit circle other than a's, b's
+            if ok and len(cl) > _DEAD_END_LOOP_LIMIT:
+                deferred.append((r, oa, ob, mid0, mid1, n0, n1))  # tested below, vectorised
+            elif ok:  # D18 dead end: [M, M + L_b n] meets a limit circle other than a's, b's
                 p1_0, p1_1 = mid0 + l_b_m * n0, mid1 + l_b_m * n1
                 s0, s1 = p1_0 - mid0, p1_1 - mid1
                 s2 = max(s0 * s0 + s1 * s1, 1e-24)
@@ -649,6 +649,16 @@ def _candidates_small(
             expo[r] = -delta * (dr_max_m - dist_m)
             subgoal[r] = (mid0 + subgoal_margin_m * n0, mid1 + subgoal_margin_m * n1)
             direction[r] = ang[n_g + k_g]
+        if deferred:  # many obstacles: dead_end's own (culled) search, the same arithmetic
+            arr = np.array([x[3:] for x in deferred])
+            mid, normal = arr[:, :2], arr[:, 2:]
+            ss, oo = segment_circle_hits(mid, mid + l_b_m * normal, centre, d_lim)
+            ab = np.array([x[1:3] for x in deferred], dtype=np.intp)
+            other = (oo != ab[ss, 0]) & (oo != ab[ss, 1])
+            dead = np.bincount(ss[other], minlength=len(deferred)) > 0
+            for dfr, de in zip(deferred, dead.tolist(), strict=True):
+                if de:
+                    admissible[dfr[0]] = False
     for r in range(c_n):
         if kind[r] == KIND_GAP:
             continue

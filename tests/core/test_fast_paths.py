@@ -74,10 +74,14 @@ def test_small_ltm_equals_vectorised_on_random_fields() -> None:
     assert detected > 500  # the cases exercise the merging, not only n' = 0 or 1
 
 
-def test_small_e1_equals_vectorised_on_random_fields(vectorised: None) -> None:
-    rng = np.random.default_rng(11)
+@pytest.mark.parametrize("loop_limit", [16, 0])  # 0: every dead end by the culled search
+def test_small_e1_equals_vectorised_on_random_fields(
+    vectorised: None, loop_limit: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(avs, "_DEAD_END_LOOP_LIMIT", loop_limit)
+    rng = np.random.default_rng(11 + loop_limit)
     gap_rows = admitted = chosen = 0
-    for trial in range(1500):
+    for trial in range(1000):
         q, centre, d_lim = _field(rng, trial)
         n = q.shape[0]
         r_av = d_lim + 0.25
@@ -109,7 +113,7 @@ def test_small_e1_equals_vectorised_on_random_fields(vectorised: None) -> None:
         gap_rows += int(np.sum(ref.kind == avs.KIND_GAP))
         admitted += int(np.sum(ref.admissible & (ref.kind == avs.KIND_GAP)))
         chosen += int(np.sum(sel_ref[0] >= 0))
-    assert gap_rows > 500 and admitted > 100 and chosen > 500
+    assert gap_rows > 400 and admitted > 80 and chosen > 400
 
 
 def test_fast_paths_equal_vectorised_along_the_s1_mission(monkeypatch: pytest.MonkeyPatch) -> None:
