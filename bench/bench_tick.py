@@ -74,11 +74,89 @@ def bench_case(n: int, m: int, ticks: int) -> tuple[float, float]:
     return statistics.median(times), float(np.mean(np.sum(out.diagnostics.episode)))
 
 
+def breakdown(n: int, m: int, ticks: int) -> tuple[float, float, float, float]:
+    """Median us per tick: whole tick, inside the LTM/E1/kinematics modules, inside the other
+    core modules (escape, potential fields, the law's own helpers), and the tick's own body.
+
+    Wraps the module functions the law calls (about 0.3 us of timer overhead per call)."""
+    from guidance.core import avoidance_strategy as avs
+    from guidance.core import escape as esc
+    from guidance.core import formation_law as fl
+
+    acc: dict[str, int] = {}
+    saved: list[tuple[object, str, object]] = []
+
+    def wrap(mod: object, name: str, group: str) -> None:
+        fn = getattr(mod, name)
+
+        def timed(*a: object, **k: object) -> object:
+            t0 = time.perf_counter_ns()
+            try:
+                return fn(*a, **k)
+            finally:
+                acc[group] = acc.get(group, 0) + time.perf_counter_ns() - t0
+
+        saved.append((mod, name, fn))
+        setattr(mod, name, timed)
+
+    mine = ("near_pairs", "light_transmission", "filter_transmission", "ltm_weights")
+    for name in (*mine, "saturate", "wrap"):
+        wrap(fl, name, "ltm+e1+kinematics")
+    for name in ("look_ahead_blocked", "candidates", "select"):
+        wrap(avs, name, "ltm+e1+kinematics")
+    for name in ("consensus_term", "navigation_term", "_inter_pairs", "barrier_force", "bump",
+                 "unit_normals", "unreachable_by_turning"):  # fmt: skip
+        if hasattr(fl, name):
+            wrap(fl, name, "other")
+    for name in ("history_record", "windowed_stuck", "literal_stuck", "history_reset",
+                 "classify", "lm_exit_ready", "nr_projection"):  # fmt: skip
+        if hasattr(esc, name):
+            wrap(esc, name, "other")
+    try:
+        formation, obstacles, q, psi = field(n, m, seed=n + m)
+        law = GuidanceLaw(formation, LawParams(), Limits(), Method.LTM_APF, Plant.FW, 0.05)
+        state = law.initial_state(q, 0.0)
+        v = np.full(n, 2.5)
+        p = np.stack((np.cos(psi), np.sin(psi)), axis=1)
+        rows: list[tuple[float, float, float]] = []
+        for k in range(ticks + 10):
+            t = 0.05 * k
+            qk = q + 2.5 * t * p
+            acc.clear()
+            t0 = time.perf_counter_ns()
+            state, _ = law.tick(state, qk, psi, v, obstacles, t)
+            t1 = time.perf_counter_ns()
+            if k >= 10:
+                a, b = acc.get("ltm+e1+kinematics", 0), acc.get("other", 0)
+                rows.append(((t1 - t0) / 1e3, a / 1e3, b / 1e3))
+    finally:
+        for mod, name, fn in saved:
+            setattr(mod, name, fn)
+    med = statistics.median
+    return (
+        med(r[0] for r in rows),
+        med(r[1] for r in rows),
+        med(r[2] for r in rows),
+        med(r[0] - r[1] - r[2] for r in rows),
+    )
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ticks", type=int, default=200)
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument(
+        "--breakdown", action="store_true", help="(5, 10) only: where the tick's time goes"
+    )
     args = ap.parse_args()
+    if args.breakdown:
+        tick, own, other, body = breakdown(5, 10, args.ticks)
+        print(
+            f"N=5 M=10, timed wrappers on: tick {tick:.0f} us = LTM/E1/kinematics functions "
+            f"{own:.0f} + other core functions (escape, potential fields, law helpers) "
+            f"{other:.0f} + formation_law tick body {body:.0f} (medians)"
+        )
+        return 0
     rows = []
     for n, m, target in CASES:
         ticks = args.ticks if n < 1000 else max(20, args.ticks // 5)

@@ -2,7 +2,9 @@
 
 Spec 1.8 (gap feasibility, limit incident angles theta_1/theta_2 via kappa, dead-end test D18,
 the theta_3 vs theta_4 tie rule with an exact tie going CCW) and E1 (look-ahead, candidate
-passages, sub-goals, latched side). Vectorised over candidate rows; no loop over pairs.
+passages, sub-goals, latched side). Vectorised over candidate rows; no loop over pairs,
+except in the plain-float paths for few pairs (`_look_ahead_blocked_small`,
+`_candidates_small`, `_select_small`: bit-identical, tests/core/test_fast_paths.py).
 """
 
 from __future__ import annotations

@@ -3,6 +3,8 @@
 Everything works on a *pair list*: the (aircraft, obstacle) pairs within the detection range
 dr_max (eq 6), found densely for small fleets and with scipy's cKDTree for large ones, so a
 tick costs O(N k + M log M) instead of O(N M) when obstacles are far (range culling).
+Up to SMALL_PAIR_LIMIT pairs the LTM runs in plain floats instead (the same operations, bit
+for bit: tests/core/test_fast_paths.py), since at N = 5 numpy's per-call cost dominates.
 Angles are radians CCW from +x (spec section 0).
 """
 
