@@ -61,15 +61,30 @@ def make_law(scenario: Scenario, airframe: AirframeLimits | None = None) -> Guid
 
 def _could_touch(q: np.ndarray, world: ObstacleField, d_coll: float, reach: float) -> bool:
     """Whether any aircraft is within `reach` of a contact (obstacle edge or d_coll of another)."""
-    if world.radius.size:
-        d = q[:, None, :] - world.centre[None, :, :]
+    return _ContactGate(world, d_coll, reach, q.shape[0])(q)
+
+
+class _ContactGate:
+    """`_could_touch` with its per-run constants (limits squared, aircraft pairs) made once."""
+
+    def __init__(self, world: ObstacleField, d_coll: float, reach: float, n: int) -> None:
+        self.centre = world.centre
         lim = world.radius + 0.5 * reach
-        if np.any(d[..., 0] ** 2 + d[..., 1] ** 2 < lim * lim):
-            return True
-    dq = q[:, None, :] - q[None, :, :]
-    s2 = dq[..., 0] ** 2 + dq[..., 1] ** 2
-    np.fill_diagonal(s2, np.inf)
-    return bool(np.any(s2 < (d_coll + reach) ** 2))
+        self.lim2 = lim * lim
+        self.iu0, self.iu1 = np.triu_indices(n, k=1)
+        self.s2_max = (d_coll + reach) ** 2
+
+    def __call__(self, q: np.ndarray) -> bool:
+        if self.lim2.size:
+            d = q[:, None, :] - self.centre[None, :, :]
+            dx, dy = d[..., 0], d[..., 1]
+            if (dx * dx + dy * dy < self.lim2).any():
+                return True
+        if self.iu0.size == 0:
+            return False
+        dq = q[self.iu0] - q[self.iu1]
+        sx, sy = dq[:, 0], dq[:, 1]
+        return bool((sx * sx + sy * sy < self.s2_max).any())
 
 
 def simulate(
@@ -107,6 +122,7 @@ def simulate(
     touching_o: set[tuple[int, int]] = set()
     touching_a: set[tuple[int, int]] = set()
     fw = scenario.plant == Plant.FW
+    could_touch = _ContactGate(world, d_coll, 2.0 * af.v_max_m_s * control_dt + 1e-6, n)
     k = 0
     for k in range(ticks):
         t = k * control_dt
@@ -130,9 +146,7 @@ def simulate(
             break
         # contacts can only begin within this period if something is nearer than the
         # distance the fleet can close in one period: skip the per-step check otherwise
-        check = bool(touching_o or touching_a) or _could_touch(
-            plant.q, world, d_coll, 2.0 * af.v_max_m_s * control_dt + 1e-6
-        )
+        check = bool(touching_o or touching_a) or could_touch(plant.q)
         if fw and not check:
             # no contact can begin: the whole period in one call (bit-identical to the steps)
             plant = fw_steps(

@@ -233,3 +233,23 @@ def test_contacts_equal_a_plain_double_loop() -> None:
         assert c.obstacle.shape[1] == 2 and c.aircraft.shape[1] == 2
         assert sorted(map(tuple, c.obstacle.tolist())) == obs
         assert c.aircraft.tolist() == [list(x) for x in near]
+
+
+def test_contact_gate_equals_a_plain_double_loop() -> None:
+    from guidance.simulate import _could_touch
+
+    rng = np.random.default_rng(5)
+    hits = 0
+    for _ in range(400):
+        n, m = int(rng.integers(1, 9)), int(rng.integers(0, 6))
+        field = ObstacleField(rng.uniform(-5, 5, (m, 2)), rng.uniform(0.2, 2.0, m))
+        q = rng.uniform(-5, 5, (n, 2))
+        reach = float(rng.uniform(0.0, 1.5))
+        plain = any(
+            math.dist(q[i], field.centre[o]) < field.radius[o] + 0.5 * reach
+            for i in range(n)
+            for o in range(m)
+        ) or any(math.dist(q[i], q[j]) < 0.2 + reach for i in range(n) for j in range(i + 1, n))
+        assert _could_touch(q, field, 0.2, reach) == plain
+        hits += plain
+    assert 50 < hits < 350
