@@ -41,6 +41,7 @@ from scipy.spatial import cKDTree
 
 from guidance.core import avoidance_strategy as avs
 from guidance.core import escape as esc
+from guidance.core import separation as sep
 from guidance.core.kinematics import (
     Setpoint,
     inner_loop_gain,
@@ -254,6 +255,11 @@ class LawState:
     adjacency: FloatArray  # effective (re-formed) adjacency
     source_adjacency: FloatArray  # the formation's adjacency it was made from
     source_leader: int
+
+
+def duv_z_le(d: FloatArray, reach: float) -> BoolArray:
+    """|d| <= reach per row."""
+    return np.asarray(d[:, 0] ** 2 + d[:, 1] ** 2 <= reach * reach, dtype=bool)
 
 
 def _inter_pairs(q: FloatArray, present: BoolArray, reach: float) -> tuple[IntArray, IntArray]:
@@ -538,6 +544,7 @@ class GuidanceLaw:
         gap_bounds = np.full((n, 2), -1, dtype=np.intp)
         blocked_t = state.blocked_t
         f_dis = np.ones(n)
+        sep_on = ltm_apf and prm.sep_enabled
         if ltm_apf:
             # Extension: aircraft that have arrived (D22: frozen, loitering at their slot)
             # are static for the others, so E1 avoids them like obstacles of radius d_coll
@@ -559,7 +566,11 @@ class GuidanceLaw:
                     np.concatenate((pairs.z, fp.z)),
                 )
             blocked = avs.look_ahead_blocked(q, goals, e_pairs, e_centre, e_rav, prm.dr_max_m)
-            if self.plant == Plant.FW and frozen.size and ci.size and fp.k:
+            # With E4 on, the heading look is left to E4, which predicts the encounter
+            # instead of flagging every frozen aircraft near the heading: near the slots,
+            # where the neighbours sit 1.5 m apart, the look kept starting episodes whose
+            # sub-goals led away from the slot (Monte Carlo: orbits, never arrived; S6)
+            if self.plant == Plant.FW and frozen.size and ci.size and fp.k and not sep_on:
                 # a frozen aircraft on the current heading (not only toward the goal) also
                 # starts an episode: a fixed-wing flies its heading for a while before it
                 # can turn toward its slot
@@ -643,11 +654,36 @@ class GuidanceLaw:
             repelled[pi[pairs.z - dl <= prm.rho0_m]] = True
             u_beta[:, 0] += np.bincount(pi, weights=force[:, 0], minlength=n)
             u_beta[:, 1] += np.bincount(pi, weights=force[:, 1], minlength=n)
-        ii, jj = _inter_pairs(q, act, prm.d_lim_u_m + prm.rho1_m)
+        # E4 (extension, ltm-apf only): one pair search covers both the eq 10 domain and the
+        # CPA range; outside its domain the eq 10 force and its damping are exactly 0
+        reach_u = prm.d_lim_u_m + prm.rho1_m
+        separating = np.zeros(n, dtype=bool)  # E4 acting or inside the eq 10 domain
+        ii, jj = _inter_pairs(q, act, max(reach_u, prm.sep_range_m) if sep_on else reach_u)
         if ii.size:
             keep = ctrl[ii]
             ii, jj = ii[keep], jj[keep]
             duv = q[ii] - q[jj]
+            if sep_on and ii.size:
+                # right of way: an arrived (frozen) aircraft does not manoeuvre, so the other
+                # takes the whole correction; two controlled aircraft share it in proportion
+                # to their filtered transmission P_f (eq 7): the one with more free room
+                # gives way to the one hemmed in by obstacles
+                pf_i, pf_j = p_f[ii], p_f[jj]
+                share = np.where(ctrl[jj], (pf_i + 1e-3) / (pf_i + pf_j + 2e-3), 1.0)
+                acc = sep.separation_accel(
+                    duv,
+                    p[ii] - p[jj],
+                    share,
+                    prm.sep_d_m,
+                    prm.sep_horizon_s,
+                    prm.sep_t_floor_s,
+                    prm.sep_gain,
+                    prm.sep_a_max_m_s2,
+                )
+                u_beta[:, 0] += np.bincount(ii, weights=acc[:, 0], minlength=n)
+                u_beta[:, 1] += np.bincount(ii, weights=acc[:, 1], minlength=n)
+                busy = (acc[:, 0] != 0.0) | (acc[:, 1] != 0.0) | (duv_z_le(duv, reach_u))
+                separating[ii[busy]] = True
             zuv = np.sqrt(duv[:, 0] ** 2 + duv[:, 1] ** 2)
             nhat = unit_normals(duv, zuv)
             mag = (
@@ -679,11 +715,26 @@ class GuidanceLaw:
             n_v = u[:, 0] * c + u[:, 1] * s
             n_psi = (u[:, 1] * c - u[:, 0] * s) / v_eff
             n_v, n_psi = saturate(n_v, n_psi, v_eff, lim)
+            lead_h = self.control_dt_s / self._heading_gain
             if gamma_stopped:
                 straight = ctrl & ~episode & ~repelled
                 straight &= unreachable_by_turning(q, psi, v_eff, goals, lim)
                 n_psi = np.where(straight, 0.0, n_psi)
-            lead_h = self.control_dt_s / self._heading_gain
+                cap_r = prm.capture_r_m
+                if ltm_apf and cap_r > 0.0:
+                    # E5 (extension beyond the paper and the spec): pure pursuit of the slot at
+                    # up to the full turn rate once within capture_r of it, clear of obstacles,
+                    # of other aircraft (eq 10 domain, E4) and out of any episode; a pursuer
+                    # whose target lies outside its turn circles reaches it, while the PD law's
+                    # gentler turn can settle into an orbit just outside r_goal (Monte Carlo:
+                    # the leader orbiting its slot at 0.6 m for 30 s)
+                    pursue = ctrl & ~episode & ~repelled & ~separating & ~straight
+                    pursue &= dist_goal < cap_r
+                    if (pursue).any():
+                        off = wrap(np.arctan2(to_goal[:, 1], to_goal[:, 0]) - psi)
+                        w_lim = turn_rate_limit(v_eff, lim)
+                        n_pur = np.clip(off / lead_h, -w_lim, w_lim)
+                        n_psi = np.where(pursue, n_pur, n_psi)
             lead_v = self.control_dt_s / self._speed_gain
             heading = np.where(ctrl, wrap(psi + n_psi * lead_h), psi)
             speed = np.minimum(
@@ -774,7 +825,27 @@ class GuidanceLaw:
 
         cand = find(rows, 0.5 * math.pi)
         chosen, chosen_side = avs.select(cand, n, psi, psi_ref, side, prm.tie_tolerance)
-        retry = rows & (chosen < 0)
+        # E1 extension (departure from the spec): when the latched side has no passage left in
+        # the +-pi/2 field of view (its edge leaves the FOV as the aircraft flies round the
+        # obstacle), look for it in the +-pi view before giving the side up; a flip to the
+        # other side asks a fixed-wing already committed to one side for a turn back across
+        # the obstacle's face (seen in the Monte Carlo: contacts under turn-rate saturation)
+        flip = rows & (side != 0) & (chosen >= 0) & (chosen_side != side)
+        if prm.e1_keep_side and (flip).any() and pairs.k:
+            # only a flip whose turn cannot be flown: the minimum-radius turn circle on the
+            # side of the turn toward the new sub-goal cuts an obstacle's limit circle
+            turn = wrap(cand.direction[np.maximum(chosen, 0)] - psi)
+            r_turn = self.limits.r_min_m  # v / min(w_max, v / R_min) = R_min for v <= v_max
+            sgn = np.where(turn >= 0.0, r_turn, -r_turn)
+            turn_c = q + sgn[:, None] * np.column_stack((-np.sin(psi), np.cos(psi)))
+            k = _nz(flip[pairs.i])
+            pi_, po = pairs.i[k], pairs.o[k]
+            dc = turn_c[pi_] - centre[po]
+            cuts = dc[:, 0] ** 2 + dc[:, 1] ** 2 < (r_turn + d_lim[po]) ** 2
+            flip &= np.bincount(pi_[cuts], minlength=n) > 0
+        else:
+            flip[:] = False
+        retry = rows & ((chosen < 0) | flip)
         if (retry).any():
             back = find(retry, math.pi)
             ch2, cs2 = avs.select(back, n, psi, psi_ref, side, prm.tie_tolerance)
@@ -789,7 +860,7 @@ class GuidanceLaw:
                 np.concatenate((cand.width, back.width)),
                 np.concatenate((cand.bounds, back.bounds)),
             )
-            use = retry & (ch2 >= 0)
+            use = retry & (ch2 >= 0) & ((chosen < 0) | (cs2 == side))
             chosen = np.where(use, ch2 + off, chosen)
             chosen_side = np.where(use, cs2, chosen_side)
         return chosen.astype(np.intp), chosen_side.astype(np.intp), cand

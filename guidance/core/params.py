@@ -112,6 +112,22 @@ class LawParams:
     l_b_m: float = 2.0
     tie_tolerance: float = 0.02
     f_dis: float = 0.1
+    # E4 (extension beyond the paper and the spec, ltm-apf only; guidance/core/separation.py):
+    # predictive inter-aircraft separation from the closest point of approach (CPA) of
+    # straight flight, found by the Monte Carlo's crossing fixed-wings (see that module)
+    sep_enabled: bool = True
+    sep_d_m: float = 0.6  # wanted miss distance at CPA (below the 1.5 m slot spacing)
+    sep_horizon_s: float = 1.0  # look-ahead of the CPA prediction
+    sep_range_m: float = 4.0  # pairs farther apart than this are not predicted
+    sep_gain: float = 2.0  # times the acceleration that would just restore sep_d_m by CPA
+    sep_t_floor_s: float = 0.25  # lower bound on the time to CPA in the acceleration
+    sep_a_max_m_s2: float = 40.0  # cap of one pair's E4 acceleration
+    # E5 (extension, ltm-apf FW only): pure pursuit of the slot within this distance once the
+    # reference has stopped (D22 capture); 0 disables (formation_law, FW kinematics)
+    capture_r_m: float = 1.5
+    # E1 refinement (extension, ltm-apf only): keep the latched side when giving it up would
+    # need a turn whose minimum-radius circle cuts a limit circle (formation_law._choose)
+    e1_keep_side: bool = True
     extra: dict[str, float] = field(default_factory=dict)  # room for documented tuning knobs
 
     def __post_init__(self) -> None:
@@ -130,11 +146,21 @@ class LawParams:
             "v_ref_m_s",
             "r_goal_m",
             "t_w_s",
+            "sep_d_m",
+            "sep_horizon_s",
+            "sep_range_m",
+            "sep_gain",
+            "sep_t_floor_s",
+            "sep_a_max_m_s2",
         )
         for name in positive:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"LawParams.{name} must be finite and > 0, got {value!r}")
+        if not (math.isfinite(self.capture_r_m) and self.capture_r_m >= 0.0):
+            raise ValueError(
+                f"LawParams.capture_r_m must be finite and >= 0, got {self.capture_r_m!r}"
+            )
         if len(self.k_p) != 3 or len(self.k_p_boost) != 3:
             raise ValueError("LawParams.k_p and k_p_boost must each have three entries")
         if any(k <= 1.0 for k in self.k_p_boost):

@@ -1,0 +1,81 @@
+"""E4 (extension beyond the paper and the spec): predictive inter-aircraft separation.
+
+The paper's eq 10 repulsion (and the spec's D13 damping) acts on the present distance only,
+inside d_lim,u + rho1 = 1.2 m. A fixed-wing cannot stop and turns no tighter than R_min, so a
+purely reactive barrier comes too late for crossing courses: in the 200-field Monte Carlo
+(bench/bench_montecarlo.py) fixed-wings crossing each other, or flying into an arrived
+(frozen, D22) aircraft, closed below d_coll,u, and a late barrier push in one field threw an
+aircraft into an obstacle. E4 looks ahead instead: for every pair within `sep_range_m` it
+takes the closest point of approach (CPA) of straight flight at the present velocities
+within `sep_horizon_s`, and if the predicted miss distance is below `sep_d_m` it asks for the
+constant acceleration that would open the miss distance to `sep_d_m` by the CPA time,
+pointing along the predicted relative position at CPA. The FW kinematics (eqs 16-18) turn it
+into heading and speed within the turn-rate and speed limits, as any other part of u.
+
+Right of way: the responsibility is shared (half each) between two aircraft under control;
+an arrived (frozen) aircraft does not manoeuvre, so the other takes it all. A dead head-on
+course (miss distance 0, no preferred side) is resolved by both turning right, as in the
+rules of the air; the push for i is the right-hand normal of the relative velocity p_i - p_j,
+and for j (whose relative velocity is the opposite) the opposite vector, so they split.
+
+Only `ltm-apf` uses E4; `apf` and `ltm-literal` stay the paper's baseline and the paper.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+_TINY = 1e-12
+
+
+def cpa(dq: FloatArray, dv: FloatArray, horizon_s: float) -> tuple[FloatArray, FloatArray]:
+    """E4: time of closest approach t* in [0, horizon] and the relative position m = dq + dv t*.
+
+    dq = q_i - q_j and dv = p_i - p_j per pair, (K, 2); straight flight at constant velocity.
+    """
+    dv2 = dv[:, 0] ** 2 + dv[:, 1] ** 2
+    closing = -(dq[:, 0] * dv[:, 0] + dq[:, 1] * dv[:, 1])
+    t_star = np.where(closing > 0.0, closing / np.maximum(dv2, _TINY), 0.0)
+    t_star = np.minimum(t_star, horizon_s)
+    m = dq + dv * t_star[:, None]
+    return t_star, m
+
+
+def separation_accel(
+    dq: FloatArray,
+    dv: FloatArray,
+    share: FloatArray,
+    d_sep_m: float,
+    horizon_s: float,
+    t_floor_s: float,
+    gain: float,
+    a_max_m_s2: float,
+) -> FloatArray:
+    """E4: per pair, gain * share * 2 (d_sep - d_cpa) / max(t*, t_floor)^2 along m / |m|, capped.
+
+    2 (d_sep - d_cpa) / t*^2 is the constant acceleration that moves the relative position at
+    CPA by the missing distance in the time left; nothing is asked of a pair that is
+    separating (no CPA ahead) or whose predicted miss distance is at least d_sep.
+    """
+    if not (d_sep_m > 0.0 and horizon_s > 0.0 and t_floor_s > 0.0):
+        raise ValueError(
+            f"separation_accel: need d_sep, horizon, t_floor > 0, got {d_sep_m}, "
+            f"{horizon_s}, {t_floor_s}"
+        )
+    t_star, m = cpa(dq, dv, horizon_s)
+    d = np.sqrt(m[:, 0] ** 2 + m[:, 1] ** 2)
+    closing = -(dq[:, 0] * dv[:, 0] + dq[:, 1] * dv[:, 1]) > 0.0
+    on = closing & (d < d_sep_m)
+    # direction: away from the other at CPA; a dead head-on course turns right (module doc)
+    speed = np.sqrt(dv[:, 0] ** 2 + dv[:, 1] ** 2)
+    right = np.column_stack((dv[:, 1], -dv[:, 0])) / np.maximum(speed, _TINY)[:, None]
+    away = m / np.maximum(d, _TINY)[:, None]
+    direction = np.where((d > 1e-6)[:, None], away, right)
+    t_eff = np.maximum(t_star, t_floor_s)
+    mag = gain * share * 2.0 * (d_sep_m - d) / (t_eff * t_eff)
+    mag = np.where(on, np.minimum(mag, a_max_m_s2), 0.0)
+    out: FloatArray = mag[:, None] * direction
+    return out
