@@ -1,0 +1,36 @@
+"""Aircraft on the ground: armed and taken off by the service (mission `takeoff:`), then flown."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from guidance.events import EventKind, Phase
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
+async def test_takeoff_then_formation(
+    flavour: str, fly: Any, missions_dir: Path, tmp_path: Path
+) -> None:
+    d = yaml.safe_load((missions_dir / "paper-fig7-formation.yaml").read_text())
+    d["sim"]["start_on_ground"] = True
+    d["takeoff"] = {"enabled": True, "altitude_m": 20.0}
+    d["altitude_m"] = 20.0
+    path = tmp_path / "takeoff.yaml"
+    path.write_text(yaml.safe_dump(d))
+    flight = await fly(path, flavour)
+    phases = [(e.aircraft, e.detail) for e in flight.service._events if e.kind is EventKind.PHASE]
+    for k in range(1, 6):
+        assert (f"uav{k}", "connecting->takeoff") in phases
+        assert (f"uav{k}", "takeoff->entering") in phases
+    assert flight.result.reason == "arrived"
+    assert set(flight.result.phases.values()) == {Phase.HANDED_BACK}
+    assert flight.metrics is not None and flight.metrics["collisions"] == 0
+    assert flight.sim_collisions == []
+    # airborne at the mission's altitude by the time the formation flew (truth, at the end)
+    assert all(a > 15.0 for a in flight.sim.truth().alt), flight.sim.truth().alt
