@@ -14,8 +14,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# The main job: five simulated fixed-wing aircraft on loopback UDP (accelerated time), flown
+# over MAVLink by the guidance service on the paper's obstacle mission (Fig. 8).
 demo: $(STAMP)
-	$(BIN)/guidance simulate missions/paper-fig8-obstacles.yaml --out out/demo
+	$(BIN)/guidance fly --sim missions/paper-fig8-obstacles.yaml --out out/demo
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
@@ -27,8 +29,9 @@ typecheck: $(STAMP)
 test: lint typecheck
 	$(BIN)/pytest
 
+# Benchmarks print their figures and append them to bench/RESULTS.md (minutes; not tests).
 bench: $(STAMP)
-	$(BIN)/python -m bench.run_all
+	for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache
