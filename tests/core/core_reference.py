@@ -88,3 +88,37 @@ def bump_ref(z: float, d_lim: float, rho: float) -> float:
     if sr <= 1.0:
         return 0.5 * (1.0 + math.cos(math.pi * (sr - 0.5) / 0.5))
     return 0.0
+
+
+def separation_accel_ref(
+    dq: np.ndarray,
+    dv: np.ndarray,
+    share: np.ndarray,
+    d_sep: float,
+    horizon: float,
+    t_floor: float,
+    gain: float,
+    a_max: float,
+) -> np.ndarray:
+    """E4, pair by pair in plain floats: CPA of straight flight, then the capped push."""
+    out = np.zeros_like(dq)
+    for k in range(dq.shape[0]):
+        px, py = float(dq[k, 0]), float(dq[k, 1])
+        vx, vy = float(dv[k, 0]), float(dv[k, 1])
+        closing = -(px * vx + py * vy)
+        if closing <= 0.0:
+            continue  # separating or parallel: no CPA ahead
+        t = min(closing / max(vx * vx + vy * vy, 1e-12), horizon)
+        mx, my = px + vx * t, py + vy * t
+        d = math.hypot(mx, my)
+        if d >= d_sep:
+            continue
+        if d > 1e-6:
+            nx, ny = mx / d, my / d
+        else:  # dead head-on: turn right of the relative velocity
+            sp = math.hypot(vx, vy)
+            nx, ny = vy / sp, -vx / sp
+        te = max(t, t_floor)
+        mag = min(gain * float(share[k]) * 2.0 * (d_sep - d) / (te * te), a_max)
+        out[k, 0], out[k, 1] = mag * nx, mag * ny
+    return out

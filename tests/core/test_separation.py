@@ -1,0 +1,171 @@
+"""E4 (predictive inter-aircraft separation) and E5 (pursuit capture): hand-worked cases,
+the vectorised form against the plain per-pair reference, closed-loop crossing courses,
+and the baseline methods left untouched."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from core_reference import separation_accel_ref
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from guidance.core.formation_law import GuidanceLaw
+from guidance.core.params import LawParams, Limits, Method, NavMode, Plant
+from guidance.core.scenario import Formation, Obstacles, Scenario, StartState
+from guidance.core.separation import cpa, separation_accel
+from guidance.simulate import simulate
+
+D_SEP, HORIZON, T_FLOOR, GAIN, A_MAX = 0.6, 3.0, 0.25, 1.0, 40.0
+
+
+def accel(dq: list[list[float]], dv: list[list[float]], share: float = 1.0) -> np.ndarray:
+    dq_a, dv_a = np.array(dq, float), np.array(dv, float)
+    return separation_accel(
+        dq_a, dv_a, np.full(dq_a.shape[0], share), D_SEP, HORIZON, T_FLOOR, GAIN, A_MAX
+    )
+
+
+def test_cpa_of_two_courses_crossing_at_one_point() -> None:
+    # i at (0, 0) flying east at 1 m/s, j at (2, -2) flying north at 1 m/s: both reach (2, 0)
+    # at t = 2 s. dq = (-2, 2), dv = (1, -1): t* = -(dq.dv)/|dv|^2 = 4/2 = 2, m = 0.
+    t, m = cpa(np.array([[-2.0, 2.0]]), np.array([[1.0, -1.0]]), 3.0)
+    assert t[0] == pytest.approx(2.0)
+    assert np.allclose(m, 0.0)
+    # a 1 s horizon clips t* and leaves the relative position after 1 s: (-1, 1)
+    t, m = cpa(np.array([[-2.0, 2.0]]), np.array([[1.0, -1.0]]), 1.0)
+    assert t[0] == pytest.approx(1.0)
+    assert np.allclose(m, [[-1.0, 1.0]])
+
+
+def test_dead_head_on_both_turn_right() -> None:
+    # i 2 m west of j, closing at 2 m/s along x: t* = 1 s, miss 0. The push is the right-hand
+    # normal of the relative velocity, 2 (d_sep - 0) / 1^2 = 1.2 m/s^2: south for i (east-
+    # bound), north for j (west-bound) -- each to its own right, so they split.
+    a_i = accel([[-2.0, 0.0]], [[2.0, 0.0]])
+    a_j = accel([[2.0, 0.0]], [[-2.0, 0.0]])
+    assert np.allclose(a_i, [[0.0, -1.2]])
+    assert np.allclose(a_j, [[0.0, 1.2]])
+
+
+def test_offset_course_is_pushed_along_the_miss_and_shared() -> None:
+    # miss 0.3 m north at t* = 1 s: 2 (0.6 - 0.3) / 1 = 0.6 m/s^2 north; half of it when shared
+    assert np.allclose(accel([[-2.0, 0.3]], [[2.0, 0.0]]), [[0.0, 0.6]])
+    assert np.allclose(accel([[-2.0, 0.3]], [[2.0, 0.0]], share=0.5), [[0.0, 0.3]])
+    # the time floor: CPA in 0.1 s still counts as 0.25 s; the cap bounds it
+    near = accel([[-0.2, 0.3]], [[2.0, 0.0]])
+    assert near[0, 1] == pytest.approx(2.0 * 0.3 / T_FLOOR**2)
+    capped = separation_accel(
+        np.array([[-0.2, 0.0]]), np.array([[2.0, 0.0]]), np.ones(1), D_SEP, 3.0, 0.01, 1.0, 5.0
+    )
+    assert np.linalg.norm(capped) == pytest.approx(5.0)
+
+
+def test_no_push_when_separating_or_missing_by_enough() -> None:
+    assert np.allclose(accel([[2.0, 0.0]], [[2.0, 0.0]]), 0.0)  # moving apart
+    assert np.allclose(accel([[-2.0, 0.7]], [[2.0, 0.0]]), 0.0)  # miss 0.7 >= 0.6
+    assert np.allclose(accel([[-2.0, 0.0]], [[0.0, 0.0]]), 0.0)  # no relative motion
+
+
+def test_bad_parameters_raise() -> None:
+    with pytest.raises(ValueError, match="d_sep"):
+        separation_accel(np.zeros((1, 2)), np.zeros((1, 2)), np.ones(1), 0.0, 1.0, 0.1, 1.0, 1.0)
+
+
+finite = st.floats(-6.0, 6.0, allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(
+        st.tuples(finite, finite, finite, finite, st.sampled_from([0.5, 1.0])),
+        min_size=1,
+        max_size=12,
+    )
+)
+def test_vectorised_equals_the_plain_reference(rows: list[tuple[float, ...]]) -> None:
+    a = np.array(rows, float)
+    dq, dv, share = a[:, 0:2], a[:, 2:4], a[:, 4]
+    got = separation_accel(dq, dv, share, 0.6, 1.0, 0.25, 2.0, 40.0)
+    want = separation_accel_ref(dq, dv, share, 0.6, 1.0, 0.25, 2.0, 40.0)
+    assert np.allclose(got, want, rtol=1e-9, atol=1e-9)
+    assert np.isfinite(got).all()
+
+
+def crossing(method: Method, sep_enabled: bool) -> float:
+    """Two fixed-wings on crossing courses (no graph link, static reference): min separation.
+
+    The leader starts at (0, 0) flying east to its slot (10, 0); the other starts at (5, -5)
+    flying north to its slot (5, 5); at the start speed of 2.5 m/s both would be at (5, 0) at
+    t = 2 s.
+    """
+    formation = Formation(
+        np.zeros((2, 2)), np.array([[-5.0, 5.0], [0.0, 0.0]]), 1, np.array([10.0, 0.0])
+    )
+    start = StartState(
+        np.array([[5.0, -5.0], [0.0, 0.0]]), np.array([math.pi / 2, 0.0]), np.array([2.5, 2.5])
+    )
+    prm = LawParams(sep_enabled=sep_enabled, nav_mode=NavMode.STATIC)
+    sc = Scenario(("a", "b"), formation, Obstacles.none(), start, method, Plant.FW, prm)
+    sc = replace(sc, duration_s=10.0)
+    tr = simulate(sc)
+    assert not np.isnan(tr.arrival_t).any()  # both still reach their slots
+    return float(np.min(np.linalg.norm(tr.q[:, 0] - tr.q[:, 1], axis=1)))
+
+
+def test_two_fixed_wings_on_a_crossing_course_keep_separation() -> None:
+    with_e4 = crossing(Method.LTM_APF, True)
+    without = crossing(Method.LTM_APF, False)
+    assert with_e4 >= 0.5  # close to sep_d = 0.6 (the eq 10 barrier alone starts at 1.2 m)
+    assert with_e4 > without + 0.1  # and E4 is what keeps it [0.62 vs 0.39]
+
+
+@pytest.mark.parametrize("method", [Method.APF, Method.LTM_LITERAL])
+def test_e4_stays_out_of_the_baseline_and_the_paper(method: Method) -> None:
+    assert crossing(method, True) == crossing(method, False)
+
+
+def law(
+    method: Method, eps_a: tuple[float, float] = (-5.0, 5.0), **kw: float | bool
+) -> GuidanceLaw:
+    formation = Formation(np.zeros((2, 2)), np.array([eps_a, (0.0, 0.0)]), 1, np.array([10.0, 0.0]))
+    prm = replace(LawParams(nav_mode=NavMode.STATIC), **kw)  # type: ignore[arg-type]
+    return GuidanceLaw(formation, prm, Limits(), method, Plant.FW, 0.05)
+
+
+def test_frozen_aircraft_gets_the_whole_correction_from_the_other() -> None:
+    # aircraft b has arrived (at its slot (10, 0)); a flies east straight at it from 2 m, on
+    # its way to its own slot (14, 0.05) beyond b (so E1 sees b on the line in both laws)
+    lw = law(Method.LTM_APF, (4.0, 0.05))
+    q = np.array([[8.0, 0.05], [10.0, 0.0]])
+    st0 = lw.initial_state(q, 0.0)
+    st0 = replace(st0, arrived=np.array([False, True]), arrival_t=np.array([np.nan, 0.0]))
+    psi, v = np.array([0.0, 0.0]), np.array([2.0, 1.0])
+    _, out = lw.tick(st0, q, psi, v, Obstacles.none(), 0.0)
+    _, ref = law(Method.LTM_APF, (4.0, 0.05), sep_enabled=False).tick(
+        st0, q, psi, v, Obstacles.none(), 0.0
+    )
+    push = out.u[0] - ref.u[0]
+    # dq = (-2, 0.05), dv = (2, 0): t* = 1 s, miss 0.05 m north; share 1 (b does not move);
+    # gain 2: 2 * 1 * 2 (0.6 - 0.05) / 1 = 2.2 m/s^2 north
+    assert push == pytest.approx([0.0, 2.2], abs=1e-9)
+    assert np.allclose(out.u[1], 0.0)
+
+
+def test_e5_pursuit_turns_at_the_full_rate_toward_a_slot_outside_the_turn_circle() -> None:
+    # reference stopped (static); a is 1.2 m south of its slot (5, 5) flying east at 1 m/s:
+    # the slot lies 90 deg to the left, outside the 0.5 m left turn circle (centre (5, 4.3),
+    # 0.7 m from the slot), so pursuit asks for the full turn rate v / R_min = 2 rad/s
+    q = np.array([[5.0, 3.8], [0.0, -20.0]])
+    psi, v = np.array([0.0, 0.0]), np.array([1.0, 1.0])
+    on = law(Method.LTM_APF)
+    off = law(Method.LTM_APF, capture_r_m=0.0)
+    _, a = on.tick(on.initial_state(q, 0.0), q, psi, v, Obstacles.none(), 0.0)
+    _, b = off.tick(off.initial_state(q, 0.0), q, psi, v, Obstacles.none(), 0.0)
+    lead = 0.05 / on._heading_gain
+    w_lim = 1.0 / Limits().r_min_m  # v / R_min at 1 m/s
+    assert a.setpoint.heading_rad[0] == pytest.approx(w_lim * lead)
+    assert a.setpoint.heading_rad[0] > b.setpoint.heading_rad[0]
