@@ -76,7 +76,7 @@ def bench_case(n: int, m: int, ticks: int) -> tuple[float, float]:
 
 def breakdown(n: int, m: int, ticks: int) -> tuple[float, float, float, float]:
     """Median us per tick: whole tick, inside the LTM/E1/kinematics modules, inside the other
-    core modules (escape, potential fields, the law's own helpers), and the tick's own body.
+    core modules (escape, potential fields, separation, the law's helpers), and the tick body.
 
     Wraps the module functions the law calls (about 0.3 us of timer overhead per call)."""
     from guidance.core import avoidance_strategy as avs
@@ -112,6 +112,9 @@ def breakdown(n: int, m: int, ticks: int) -> tuple[float, float, float, float]:
                  "classify", "lm_exit_ready", "nr_projection"):  # fmt: skip
         if hasattr(esc, name):
             wrap(esc, name, "other")
+    sep = getattr(fl, "sep", None)  # E4 inter-aircraft separation, where the law has it
+    if sep is not None and hasattr(sep, "separation_accel"):
+        wrap(sep, "separation_accel", "other")
     try:
         formation, obstacles, q, psi = field(n, m, seed=n + m)
         law = GuidanceLaw(formation, LawParams(), Limits(), Method.LTM_APF, Plant.FW, 0.05)
@@ -153,7 +156,7 @@ def main() -> int:
         tick, own, other, body = breakdown(5, 10, args.ticks)
         print(
             f"N=5 M=10, timed wrappers on: tick {tick:.0f} us = LTM/E1/kinematics functions "
-            f"{own:.0f} + other core functions (escape, potential fields, law helpers) "
+            f"{own:.0f} + other core functions (escape, potential fields, separation, law helpers) "
             f"{other:.0f} + formation_law tick body {body:.0f} (medians)"
         )
         return 0
