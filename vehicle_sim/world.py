@@ -125,33 +125,57 @@ def fw_steps(
     if steps < 1:
         raise ValueError(f"fw_steps: steps must be >= 1, got {steps!r}")
     mn, mx = np.minimum, np.maximum
-    heading = np.asarray(heading_cmd, dtype=np.float64)
+    n = state.n
     v_min, v_max = limits.v_min_m_s, limits.v_max_m_s
-    a_max, c_max = limits.a_t_max_m_s2, limits.climb_max_m_s
-    tau_h = max(limits.tau_heading_s, dt)
-    tau_v = max(limits.tau_speed_s, dt)
-    tau_a = max(limits.tau_alt_s, dt)
     w_max, r_min, n_max = limits.w_max_rad_s, limits.r_min_m, limits.n_max_m_s2
-    speed_target = mn(mx(np.asarray(speed_cmd, dtype=np.float64), v_min), v_max)
-    alt_target = np.asarray(alt_cmd, dtype=np.float64)
-    t, q, psi, v, alt = state.t, state.q, state.psi, state.v, state.alt
-    p = state.p
+    two_pi = 2.0 * np.pi
+    # rows: heading / speed / altitude channel, so each step's three first-order loops
+    # (error / tau, clipped to the channel's rate limits) are one numpy call each
+    x = np.empty((3, n))
+    x[0], x[1], x[2] = state.psi, state.v, state.alt
+    cmd = np.empty((3, n))
+    cmd[0] = np.asarray(heading_cmd, dtype=np.float64)
+    cmd[1] = mn(mx(np.asarray(speed_cmd, dtype=np.float64), v_min), v_max)
+    cmd[2] = np.asarray(alt_cmd, dtype=np.float64)
+    tau = np.array(
+        [
+            [max(limits.tau_heading_s, dt)],
+            [max(limits.tau_speed_s, dt)],
+            [max(limits.tau_alt_s, dt)],
+        ]
+    )
+    hi = np.empty((3, n))
+    lo = np.empty((3, n))
+    hi[1], lo[1] = limits.a_t_max_m_s2, -limits.a_t_max_m_s2
+    hi[2], lo[2] = limits.climb_max_m_s, -limits.climb_max_m_s
+    t, q, p = state.t, state.q, state.p
     for _ in range(steps):
-        # wrap(x) = pi - mod(pi - x, 2 pi), as `wrap`
-        turn = np.pi - np.mod(np.pi - (heading - psi), 2.0 * np.pi)
-        v_safe = mx(v, 1e-9)  # AirframeLimits.turn_rate_limit, inline
+        err = cmd - x
+        turn = err[0]  # wrap(x) = pi - mod(pi - x, 2 pi), as `wrap`, in place
+        np.subtract(np.pi, turn, out=turn)
+        np.mod(turn, two_pi, out=turn)
+        np.subtract(np.pi, turn, out=turn)
+        v_safe = mx(x[1], 1e-9)  # AirframeLimits.turn_rate_limit, inline
         w_lim = mn(mn(w_max, v_safe / r_min), n_max / v_safe)
-        omega = mn(mx(turn / tau_h, -w_lim), w_lim)
-        accel = mn(mx((speed_target - v) / tau_v, -a_max), a_max)
-        v = mn(mx(v + accel * dt, v_min), v_max)
-        psi = np.pi - np.mod(np.pi - (psi + omega * dt), 2.0 * np.pi)
-        p = np.empty((v.shape[0], 2))
+        hi[0] = w_lim
+        np.negative(w_lim, out=lo[0])
+        rate = err / tau  # omega, along-track acceleration, climb rate
+        np.maximum(rate, lo, out=rate)
+        np.minimum(rate, hi, out=rate)
+        x = x + rate * dt
+        v = x[1]
+        np.maximum(v, v_min, out=v)
+        np.minimum(v, v_max, out=v)
+        psi = x[0]
+        np.subtract(np.pi, psi, out=psi)
+        np.mod(psi, two_pi, out=psi)
+        np.subtract(np.pi, psi, out=psi)
+        p = np.empty((n, 2))
         np.multiply(v, np.cos(psi), out=p[:, 0])
         np.multiply(v, np.sin(psi), out=p[:, 1])
         q = q + p * dt
-        climb = mn(mx((alt_target - alt) / tau_a, -c_max), c_max)
-        alt = alt + climb * dt
         t = t + dt
+    psi, v, alt = x[0], x[1], x[2]
     if active is not None and not np.all(active):
         keep = ~np.asarray(active, dtype=bool)
         q[keep], psi[keep], v[keep], alt[keep] = (
