@@ -682,7 +682,7 @@ class GuidanceLaw:
                 )
                 u_beta[:, 0] += np.bincount(ii, weights=acc[:, 0], minlength=n)
                 u_beta[:, 1] += np.bincount(ii, weights=acc[:, 1], minlength=n)
-                busy = (acc[:, 0] != 0.0) | (acc[:, 1] != 0.0) | (duv_z_le(duv, reach_u))
+                busy = (acc[:, 0] != 0.0) | (acc[:, 1] != 0.0) | (duv_z_le(duv, reach_u) & ctrl[jj])
                 separating[ii[busy]] = True
             zuv = np.sqrt(duv[:, 0] ** 2 + duv[:, 1] ** 2)
             nhat = unit_normals(duv, zuv)

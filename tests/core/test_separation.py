@@ -156,10 +156,11 @@ def test_frozen_aircraft_gets_the_whole_correction_from_the_other() -> None:
 
 
 def test_e5_pursuit_turns_at_the_full_rate_toward_a_slot_outside_the_turn_circle() -> None:
-    # reference stopped (static); a is 1.2 m south of its slot (5, 5) flying east at 1 m/s:
-    # the slot lies 90 deg to the left, outside the 0.5 m left turn circle (centre (5, 4.3),
-    # 0.7 m from the slot), so pursuit asks for the full turn rate v / R_min = 2 rad/s
-    q = np.array([[5.0, 3.8], [0.0, -20.0]])
+    # reference stopped (static); a is 1.4 m south of its slot (5, 5) flying east at 1 m/s:
+    # the slot lies 90 deg to the left, outside the 0.5 m left turn circle (centre (5, 4.1),
+    # 0.9 m from the slot, more than R_min + r_goal/2), so pursuit asks for the full turn
+    # rate v / R_min = 2 rad/s
+    q = np.array([[5.0, 3.6], [0.0, -20.0]])
     psi, v = np.array([0.0, 0.0]), np.array([1.0, 1.0])
     on = law(Method.LTM_APF)
     off = law(Method.LTM_APF, capture_r_m=0.0)
