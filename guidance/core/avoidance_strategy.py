@@ -680,14 +680,16 @@ def _candidates_small(
         subgoal[r] = (q0 + ell * math.cos(phi), q1 + ell * math.sin(phi))
     xi = np.exp(np.array(expo)).tolist()
     p = [w / TWO_PI * x for w, x in zip(width, xi, strict=True)]
+    fl = np.array((direction, p, width), dtype=np.float64).reshape(3, c_n)
+    ix = np.array((air, kind), dtype=np.intp).reshape(2, c_n)
     return Candidates(
-        np.array(air, dtype=np.intp),
-        np.array(kind, dtype=np.intp),
-        np.array(direction),
-        np.array(p),
+        ix[0],
+        ix[1],
+        fl[0],
+        fl[1],
         np.array(subgoal).reshape(c_n, 2),
         np.array(admissible, dtype=bool),
-        np.array(width),
+        fl[2],
         np.array(bounds, dtype=np.intp).reshape(c_n, 2),
     )
 

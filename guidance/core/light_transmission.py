@@ -415,12 +415,11 @@ def _ltm_small(
             xi = np.exp(np.array([delta * dr[i] for i in seen])).tolist()
         for i, x in zip(seen, xi, strict=True):
             p[i] = min(max(angle[i], 0.0), TWO_PI) / TWO_PI * x
-    ang = np.array(angle)
-    cnt = np.array(count, dtype=np.intp)
-    sector = FreeSector(
-        ang, np.array(a_idx, dtype=np.intp), np.array(b_idx, dtype=np.intp), np.array(start), cnt
-    )
-    return LtmResult(np.array(p), ang, np.array(dr), cnt, np.array(collided, dtype=bool), sector)
+    # three arrays made, their rows handed out (each row is its own contiguous memory)
+    fl = np.array((p, angle, dr, start), dtype=np.float64).reshape(4, n)
+    ix = np.array((a_idx, b_idx, count), dtype=np.intp).reshape(3, n)
+    sector = FreeSector(fl[1], ix[0], ix[1], fl[3], ix[2])
+    return LtmResult(fl[0], fl[1], fl[2], ix[2], np.array(collided, dtype=bool), sector)
 
 
 def filter_transmission(p_f: FloatArray, p: FloatArray, dt_s: float, tau_s: float) -> FloatArray:
