@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +18,8 @@ from guidance.core.formation_law import GuidanceLaw
 from guidance.core.params import LawParams, Limits, Method, NavMode, Plant
 from guidance.core.scenario import Formation, Obstacles, Scenario, StartState
 from guidance.core.separation import cpa, separation_accel
+from guidance.metrics import compute_metrics
+from guidance.mission import load_mission
 from guidance.simulate import simulate
 
 D_SEP, HORIZON, T_FLOOR, GAIN, A_MAX = 0.6, 3.0, 0.25, 1.0, 40.0
@@ -170,3 +173,38 @@ def test_e5_pursuit_turns_at_the_full_rate_toward_a_slot_outside_the_turn_circle
     w_lim = 1.0 / Limits().r_min_m  # v / R_min at 1 m/s
     assert a.setpoint.heading_rad[0] == pytest.approx(w_lim * lead)
     assert a.setpoint.heading_rad[0] > b.setpoint.heading_rad[0]
+
+
+# Field 109 of bench/bench_montecarlo.py (seed 0): UAV4's E1 side flipped while it flew round
+# obstacle 8 (its latched side's edge had left the +-pi/2 view), asking for a turn back across
+# the obstacle's face at 3 m/s; with the flip refused it keeps the margin.
+FIELD_109 = (
+    [
+        [11.3911, 5.7474],
+        [4.2633, 4.8663],
+        [7.8112, 5.0342],
+        [4.2098, 10.4827],
+        [3.7963, 0.8005],
+        [10.628, 9.623],
+        [7.2041, 1.4861],
+        [8.2002, 14.2046],
+        [1.6317, 7.734],
+    ],
+    [0.9961, 0.7441, 0.4324, 0.8, 0.8247, 0.4535, 0.7259, 0.5606, 0.6564],
+)
+
+
+def field_clearance(keep_side: bool) -> float:
+    mission = Path(__file__).resolve().parents[2] / "missions" / "paper-fig8-obstacles.yaml"
+    base = load_mission(mission).to_scenario()
+    obstacles = Obstacles(np.array(FIELD_109[0]), np.array(FIELD_109[1]))
+    sc = replace(base, obstacles=obstacles, params=replace(base.params, e1_keep_side=keep_side))
+    m = compute_metrics(sc, simulate(sc))
+    assert m["reached"]
+    return float(m["min_clearance_m"])
+
+
+def test_e1_keeps_its_side_when_the_flip_cannot_be_flown() -> None:
+    kept = field_clearance(True)
+    assert kept >= LawParams().m_s_m  # the limit safety distance holds [0.45]
+    assert field_clearance(False) < kept  # and the side rule is what keeps it [0.05]
