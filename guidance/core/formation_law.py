@@ -679,6 +679,9 @@ class GuidanceLaw:
                     prm.sep_t_floor_s,
                     prm.sep_gain,
                     prm.sep_a_max_m_s2,
+                    # the closing-speed margin is for the other's manoeuvres: none when
+                    # the other is frozen (it does not turn)
+                    np.where(ctrl[jj], prm.sep_tau_s, 0.0),
                 )
                 u_beta[:, 0] += np.bincount(ii, weights=acc[:, 0], minlength=n)
                 u_beta[:, 1] += np.bincount(ii, weights=acc[:, 1], minlength=n)

@@ -122,6 +122,7 @@ class LawParams:
     sep_gain: float = 2.0  # times the acceleration that would just restore sep_d_m by CPA
     sep_t_floor_s: float = 0.25  # lower bound on the time to CPA in the acceleration
     sep_a_max_m_s2: float = 40.0  # cap of one pair's E4 acceleration
+    sep_tau_s: float = 0.1  # the wanted miss grows by this times the closing speed
     # E5 (extension, ltm-apf FW only): pure pursuit of the slot within this distance once the
     # reference has stopped (D22 capture); 0 disables (formation_law, FW kinematics)
     capture_r_m: float = 1.5
@@ -157,6 +158,8 @@ class LawParams:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"LawParams.{name} must be finite and > 0, got {value!r}")
+        if not (math.isfinite(self.sep_tau_s) and self.sep_tau_s >= 0.0):
+            raise ValueError(f"LawParams.sep_tau_s must be finite and >= 0, got {self.sep_tau_s!r}")
         if not (math.isfinite(self.capture_r_m) and self.capture_r_m >= 0.0):
             raise ValueError(
                 f"LawParams.capture_r_m must be finite and >= 0, got {self.capture_r_m!r}"

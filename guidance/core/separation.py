@@ -53,6 +53,7 @@ def separation_accel(
     t_floor_s: float,
     gain: float,
     a_max_m_s2: float,
+    tau_s: FloatArray | float = 0.0,
 ) -> FloatArray:
     """E4: per pair, gain * share * 2 (d_sep - d_cpa) / max(t*, t_floor)^2 along m / |m|, capped.
 
@@ -68,14 +69,18 @@ def separation_accel(
     t_star, m = cpa(dq, dv, horizon_s)
     d = np.sqrt(m[:, 0] ** 2 + m[:, 1] ** 2)
     closing = -(dq[:, 0] * dv[:, 0] + dq[:, 1] * dv[:, 1]) > 0.0
-    on = closing & (d < d_sep_m)
-    # direction: away from the other at CPA; a dead head-on course turns right (module doc)
+    # the wanted miss distance grows with the closing speed by tau_s (per pair or one value;
+    # a time-based margin, like TCAS's DMOD next to its tau): a straight-line CPA foresees a
+    # fast encounter with a manoeuvring aircraft worse than a slow one
     speed = np.sqrt(dv[:, 0] ** 2 + dv[:, 1] ** 2)
+    d_want = d_sep_m + tau_s * speed
+    on = closing & (d < d_want)
+    # direction: away from the other at CPA; a dead head-on course turns right (module doc)
     right = np.column_stack((dv[:, 1], -dv[:, 0])) / np.maximum(speed, _TINY)[:, None]
     away = m / np.maximum(d, _TINY)[:, None]
     direction = np.where((d > 1e-6)[:, None], away, right)
     t_eff = np.maximum(t_star, t_floor_s)
-    mag = gain * share * 2.0 * (d_sep_m - d) / (t_eff * t_eff)
+    mag = gain * share * 2.0 * (d_want - d) / (t_eff * t_eff)
     mag = np.where(on, np.minimum(mag, a_max_m_s2), 0.0)
     out: FloatArray = mag[:, None] * direction
     return out

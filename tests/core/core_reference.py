@@ -99,6 +99,7 @@ def separation_accel_ref(
     t_floor: float,
     gain: float,
     a_max: float,
+    tau: np.ndarray,
 ) -> np.ndarray:
     """E4, pair by pair in plain floats: CPA of straight flight, then the capped push."""
     out = np.zeros_like(dq)
@@ -111,7 +112,8 @@ def separation_accel_ref(
         t = min(closing / max(vx * vx + vy * vy, 1e-12), horizon)
         mx, my = px + vx * t, py + vy * t
         d = math.hypot(mx, my)
-        if d >= d_sep:
+        want = d_sep + float(tau[k]) * math.hypot(vx, vy)
+        if d >= want:
             continue
         if d > 1e-6:
             nx, ny = mx / d, my / d
@@ -119,6 +121,6 @@ def separation_accel_ref(
             sp = math.hypot(vx, vy)
             nx, ny = vy / sp, -vx / sp
         te = max(t, t_floor)
-        mag = min(gain * float(share[k]) * 2.0 * (d_sep - d) / (te * te), a_max)
+        mag = min(gain * float(share[k]) * 2.0 * (want - d) / (te * te), a_max)
         out[k, 0], out[k, 1] = mag * nx, mag * ny
     return out

@@ -129,7 +129,13 @@ def test_weights_eqs_8_to_10() -> None:
     st.floats(-3, 3),
 )
 def test_vectorised_free_angle_equals_reference(obstacles, heading) -> None:
-    obs = [(x, y, d) for x, y, d in obstacles if math.hypot(x, y) > d + 1e-3]
+    # (an obstacle within 1e-9 m of the detection range's edge may fall either side of it by
+    # rounding: hypot here, squared distances in the core; either answer is right there)
+    obs = [
+        (x, y, d)
+        for x, y, d in obstacles
+        if math.hypot(x, y) > d + 1e-3 and abs(math.hypot(x, y) - DR_MAX) > 1e-9
+    ]
     centre = np.array([(x, y) for x, y, _ in obs]).reshape(-1, 2)
     d_lim = np.array([d for _, _, d in obs])
     res = ltm([[0.0, 0.0]], centre, d_lim, heading=[heading])

@@ -67,6 +67,15 @@ def test_offset_course_is_pushed_along_the_miss_and_shared() -> None:
     assert np.linalg.norm(capped) == pytest.approx(5.0)
 
 
+def test_closing_speed_widens_the_wanted_miss() -> None:
+    # miss 0.7 m at t* = 1 s with a 2 m/s closing speed: nothing at tau = 0; at tau = 0.1 s the
+    # wanted miss is 0.6 + 0.1 * 2 = 0.8 m, so 2 (0.8 - 0.7) / 1 = 0.2 m/s^2 north
+    dq, dv = np.array([[-2.0, 0.7]]), np.array([[2.0, 0.0]])
+    args = (dq, dv, np.ones(1), D_SEP, HORIZON, T_FLOOR, GAIN, A_MAX)
+    assert np.allclose(separation_accel(*args), 0.0)
+    assert np.allclose(separation_accel(*args, 0.1), [[0.0, 0.2]])
+
+
 def test_no_push_when_separating_or_missing_by_enough() -> None:
     assert np.allclose(accel([[2.0, 0.0]], [[2.0, 0.0]]), 0.0)  # moving apart
     assert np.allclose(accel([[-2.0, 0.7]], [[2.0, 0.0]]), 0.0)  # miss 0.7 >= 0.6
@@ -92,8 +101,9 @@ finite = st.floats(-6.0, 6.0, allow_nan=False, allow_infinity=False)
 def test_vectorised_equals_the_plain_reference(rows: list[tuple[float, ...]]) -> None:
     a = np.array(rows, float)
     dq, dv, share = a[:, 0:2], a[:, 2:4], a[:, 4]
-    got = separation_accel(dq, dv, share, 0.6, 1.0, 0.25, 2.0, 40.0)
-    want = separation_accel_ref(dq, dv, share, 0.6, 1.0, 0.25, 2.0, 40.0)
+    tau = np.where(share < 1.0, 0.1, 0.0)  # per pair, as the law passes it
+    got = separation_accel(dq, dv, share, 0.6, 1.0, 0.25, 2.0, 40.0, tau)
+    want = separation_accel_ref(dq, dv, share, 0.6, 1.0, 0.25, 2.0, 40.0, tau)
     assert np.allclose(got, want, rtol=1e-9, atol=1e-9)
     assert np.isfinite(got).all()
 
