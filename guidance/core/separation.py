@@ -66,21 +66,36 @@ def separation_accel(
             f"separation_accel: need d_sep, horizon, t_floor > 0, got {d_sep_m}, "
             f"{horizon_s}, {t_floor_s}"
         )
-    t_star, m = cpa(dq, dv, horizon_s)
-    d = np.sqrt(m[:, 0] ** 2 + m[:, 1] ** 2)
-    closing = -(dq[:, 0] * dv[:, 0] + dq[:, 1] * dv[:, 1]) > 0.0
+    # one pass in plain columns, then the push only for the pairs it concerns (the usual
+    # case in formation flight is none of them: keep the tick cheap)
+    dqx, dqy, dvx, dvy = dq[:, 0], dq[:, 1], dv[:, 0], dv[:, 1]
+    dv2 = dvx * dvx + dvy * dvy
+    closing = -(dqx * dvx + dqy * dvy)
+    t_star = np.minimum(np.maximum(closing, 0.0) / np.maximum(dv2, _TINY), horizon_s)
+    mx, my = dqx + dvx * t_star, dqy + dvy * t_star
+    d2 = mx * mx + my * my
     # the wanted miss distance grows with the closing speed by tau_s (per pair or one value;
     # a time-based margin, like TCAS's DMOD next to its tau): a straight-line CPA foresees a
     # fast encounter with a manoeuvring aircraft worse than a slow one
-    speed = np.sqrt(dv[:, 0] ** 2 + dv[:, 1] ** 2)
+    speed = np.sqrt(dv2)
     d_want = d_sep_m + tau_s * speed
-    on = closing & (d < d_want)
+    on = (closing > 0.0) & (d2 < d_want * d_want)
+    out: FloatArray = np.zeros_like(dq, dtype=np.float64)
+    if not on.any():
+        return out
+    k = np.nonzero(on)[0]
+    d = np.sqrt(d2[k])
+    want = d_want[k] if np.ndim(d_want) else np.full(k.size, float(d_want))
     # direction: away from the other at CPA; a dead head-on course turns right (module doc)
-    right = np.column_stack((dv[:, 1], -dv[:, 0])) / np.maximum(speed, _TINY)[:, None]
-    away = m / np.maximum(d, _TINY)[:, None]
-    direction = np.where((d > 1e-6)[:, None], away, right)
-    t_eff = np.maximum(t_star, t_floor_s)
-    mag = gain * share * 2.0 * (d_want - d) / (t_eff * t_eff)
-    mag = np.where(on, np.minimum(mag, a_max_m_s2), 0.0)
-    out: FloatArray = mag[:, None] * direction
+    # hypot, not sqrt(dv2): a tiny relative velocity must still give a unit normal (closing > 0
+    # means dv != 0 here, so sp > 0)
+    sp = np.hypot(dvx[k], dvy[k])
+    head_on = d <= 1e-6
+    safe_d = np.where(head_on, 1.0, d)
+    nx = np.where(head_on, dvy[k] / sp, mx[k] / safe_d)
+    ny = np.where(head_on, -dvx[k] / sp, my[k] / safe_d)
+    t_eff = np.maximum(t_star[k], t_floor_s)
+    mag = np.minimum(gain * share[k] * 2.0 * (want - d) / (t_eff * t_eff), a_max_m_s2)
+    out[k, 0] = mag * nx
+    out[k, 1] = mag * ny
     return out
