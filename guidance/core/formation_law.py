@@ -21,11 +21,21 @@ Where this departs from or extends the spec (each found by a failing case, see c
 - E1 open sectors carry the eq 4-5 distance factor (avoidance_strategy.candidates);
 - through an admitted gap the walls' repulsion loses its part pointing away from the
   sub-goal (as E3 does toward the goal);
-- arrived (frozen) aircraft are E1 obstacles of radius d_coll, and for the FW plant also
-  when they lie on the current heading within `extra["frozen_look_m"]` (2.5 m);
+- arrived (frozen) aircraft are E1 obstacles of radius d_coll (on the line to the goal), and
+  for the FW plant with E4 off also when they lie on the current heading within
+  `extra["frozen_look_m"]` (2.5 m);
 - an E1 episode outlives its look-ahead block by `extra["e1_hold_s"]` (1 s), keeping the side;
+- E1 keeps its latched side when the flip would need a turn whose minimum-radius circle cuts a
+  limit circle (`e1_keep_side`; looks for the side in the +-pi view first);
+- E4 predictive inter-aircraft separation (guidance/core/separation.py; `sep_*` parameters):
+  closest point of approach within a horizon, shared by transmission P_f between two
+  aircraft under control, all of it for the one meeting an arrived aircraft;
 - D22 capture: while the slot lies inside the minimum turn circle, the FW flies straight;
+  E5: within `capture_r_m` of the slot (and clear of obstacles, episodes and E4) it pursues
+  the slot at up to the full turn rate;
 - u is capped by norm at U_ABS_MAX before the saturations (numerics only).
+E1's refinements, E4 and E5 act in `ltm-apf` only: `apf` and `ltm-literal` fly bit for bit
+as before them.
 """
 
 from __future__ import annotations

@@ -9,8 +9,12 @@ aircraft into an obstacle. E4 looks ahead instead: for every pair within `sep_ra
 takes the closest point of approach (CPA) of straight flight at the present velocities
 within `sep_horizon_s`, and if the predicted miss distance is below `sep_d_m` it asks for the
 constant acceleration that would open the miss distance to `sep_d_m` by the CPA time,
-pointing along the predicted relative position at CPA. The FW kinematics (eqs 16-18) turn it
-into heading and speed within the turn-rate and speed limits, as any other part of u.
+pointing along the predicted relative position at CPA. The wanted miss distance grows with
+the closing speed (`sep_tau_s`, between two manoeuvring aircraft only): a straight-line CPA
+underestimates an encounter of two turning aircraft (Monte Carlo: two fixed-wings turning
+into each other while one rounded an obstacle). The FW kinematics (eqs 16-18) turn the
+acceleration into heading and speed within the turn-rate and speed limits, as any other
+part of u.
 
 Right of way: the responsibility is shared (half each) between two aircraft under control;
 an arrived (frozen) aircraft does not manoeuvre, so the other takes it all. A dead head-on
@@ -55,11 +59,11 @@ def separation_accel(
     a_max_m_s2: float,
     tau_s: FloatArray | float = 0.0,
 ) -> FloatArray:
-    """E4: per pair, gain * share * 2 (d_sep - d_cpa) / max(t*, t_floor)^2 along m / |m|, capped.
+    """E4: per pair, gain * share * 2 (d_want - d_cpa) / max(t*, t_floor)^2 along m/|m|, capped.
 
-    2 (d_sep - d_cpa) / t*^2 is the constant acceleration that moves the relative position at
-    CPA by the missing distance in the time left; nothing is asked of a pair that is
-    separating (no CPA ahead) or whose predicted miss distance is at least d_sep.
+    d_want = d_sep + tau |dv|. 2 (d_want - d_cpa) / t*^2 is the constant acceleration that
+    moves the relative position at CPA by the missing distance in the time left; nothing is
+    asked of a pair that is separating (no CPA ahead) or whose predicted miss is >= d_want.
     """
     if not (d_sep_m > 0.0 and horizon_s > 0.0 and t_floor_s > 0.0):
         raise ValueError(
