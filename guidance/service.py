@@ -32,6 +32,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+# The core is imported with the service, never lazily during a flight: importing it (scipy)
+# takes about 0.5 s wall, and done on the event loop at the first OFFBOARD acknowledgement
+# it stalled the setpoint stream for seconds of an accelerated vehicle's time, past PX4's
+# COM_OF_LOSS_T (the simulator in another process kept flying and fell back to Hold).
+from guidance.core.formation_law import GuidanceLaw, promote_leader
 from guidance.core.scenario import Formation, Obstacles, Scenario
 from guidance.errors import GuidanceError
 from guidance.events import (
@@ -230,8 +235,6 @@ class Law:
     def __init__(
         self, config: ServiceConfig, formation: Formation, q0: FloatArray, t0: float
     ) -> None:
-        from guidance.core.formation_law import GuidanceLaw
-
         sc = config.scenario
         self.impl = GuidanceLaw(
             formation,
@@ -799,8 +802,6 @@ class FormationService:
                 await slot.proxy.loiter()
 
     def _leader_lost(self) -> None:
-        from guidance.core.formation_law import promote_leader
-
         old = self.formation.leader
         if self.config.on_leader_lost == "loiter_all":
             self._emit(EventKind.LEADER_CHANGE, self.slots[old].cfg.id, "leader lost: all loiter")
