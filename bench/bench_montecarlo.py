@@ -66,6 +66,13 @@ def random_field(base: Scenario, rng: np.random.Generator) -> Obstacles:
     return Obstacles(np.array(centres).reshape(-1, 2), np.array(radii))
 
 
+def _failed(fields: list[int], causes: list[str], limit: int = 8) -> str:
+    """The first failed fields with what went wrong in each (the rest counted)."""
+    shown = [f"{k} ({c})" for k, c in zip(fields[:limit], causes[:limit], strict=True)]
+    more = len(fields) - limit
+    return "; ".join(shown) + (f"; +{more} more" if more > 0 else "") if shown else "none"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fields", type=int, default=200)
@@ -78,6 +85,7 @@ def main() -> int:
         m: {"ok": [], "coll": [], "path": [], "arrived": [], "clear": []} for m in methods
     }
     failures: dict[Method, list[int]] = {m: [] for m in methods}
+    causes: dict[Method, list[str]] = {m: [] for m in methods}
     t0 = time.perf_counter()
     for k in tqdm(range(args.fields), desc="fields", unit="field"):
         rng = np.random.default_rng([args.seed, k])
@@ -94,6 +102,14 @@ def main() -> int:
             s["path"].append(float(np.median(list(met["path_length_m"].values()))))
             if not succeeded(met):
                 failures[method].append(k)
+                why = []
+                if met["collisions_aircraft"]:
+                    why.append("aircraft contact")
+                if met["collisions_obstacle"]:
+                    why.append("obstacle contact")
+                if not met["reached"]:
+                    why.append(f"{5 - int(met['arrived_count'])} not arrived")
+                causes[method].append(", ".join(why))
     wall = time.perf_counter() - t0
     rows = []
     for method in methods:
@@ -103,7 +119,7 @@ def main() -> int:
         line = (
             f"| {method} | {rate:.1f} % | {int(np.sum(s['coll']))} in {coll_runs} fields | "
             f"{np.median(s['path']):.2f} m | {np.mean(s['arrived']):.2f} / 5 | "
-            f"{np.min(s['clear']):.3f} m |"
+            f"{np.min(s['clear']):.3f} m | {_failed(failures[method], causes[method])} |"
         )
         rows.append(line)
         print(
@@ -123,8 +139,8 @@ def main() -> int:
                 f"FW plant, moving reference; {wall:.0f} s wall on {os.cpu_count()} CPUs, load "
                 f"average {load:.2f} at the end (other helpers' work shares the machine).\n\n"
                 "| method | success | collisions | median path length (per-field median "
-                "over aircraft) | mean arrived | worst clearance |\n"
-                "| --- | --- | --- | --- | --- | --- |\n" + "\n".join(rows) + "\n"
+                "over aircraft) | mean arrived | worst clearance | failed fields |\n"
+                "| --- | --- | --- | --- | --- | --- | --- |\n" + "\n".join(rows) + "\n"
             )
     return 0
 
