@@ -26,6 +26,7 @@ _PHASE_STYLE = {
     Phase.ARRIVED: "bold green",
     Phase.LOST: "bold red",
     Phase.HANDED_BACK: "blue",
+    Phase.EXTERNAL: "bold yellow",
 }
 
 

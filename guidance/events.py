@@ -25,6 +25,9 @@ class Phase(StrEnum):
     ARRIVED = "arrived"  # at its slot: loitering (or the mission's final action)
     LOST = "lost"  # link lost; out of the formation graph
     HANDED_BACK = "handed_back"  # loiter / return commanded, the service lets go
+    # the autopilot left the guided interface by itself (failsafe, pilot, another GCS): the
+    # service lets go without fighting it, out of the formation graph, no more setpoints
+    EXTERNAL = "external"
 
 
 @dataclass(frozen=True, slots=True)

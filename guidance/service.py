@@ -194,6 +194,7 @@ class Slot:
     task: asyncio.Task[None] | None = None
     error: BaseException | None = None
     guided_since_wall: float | None = None
+    guided_confirmed: bool = False  # a heartbeat since the switch showed the guided mode
     arrived_t: float = math.nan  # mission time of its first arrival (D22)
     rtt_s: float = 0.0  # TIMESYNC round trip, vehicle seconds (smoothed)
     loiter_radius_m: float = math.nan  # as the autopilot confirmed it
@@ -222,7 +223,7 @@ class TickStats:
 class FlightResult:
     """How a flight ended."""
 
-    reason: str  # "arrived", "duration", "stopped", "leader_lost", "aborted", "error"
+    reason: str  # "arrived", "duration", "stopped", "leader_lost", "aborted", "error", "external"
     t_s: float
     phases: dict[str, Phase]
     stats: TickStats
@@ -622,6 +623,7 @@ class FormationService:
             try:
                 await p.set_guided()
                 slot.guided_since_wall = time.monotonic()
+                slot.guided_confirmed = False
                 # under the law at once: an aircraft in the guided interface is never left
                 # flying uncommanded while the others are still switching (the law starts
                 # with the first one; the rest join its graph as they come in)
@@ -773,8 +775,8 @@ class FormationService:
     def _update_links(self, wall: float) -> None:
         timeout = self.config.heartbeat_timeout_s
         for s in self.slots:
-            if s.phase in (Phase.CONNECTING, Phase.TAKEOFF, Phase.HANDED_BACK):
-                continue
+            if s.phase in (Phase.CONNECTING, Phase.TAKEOFF, Phase.HANDED_BACK, Phase.EXTERNAL):
+                continue  # (an aircraft taken over by someone else is never taken back)
             # the link is judged by anything heard (telemetry streams at tens of Hz), not
             # by the 1 Hz heartbeat alone, so a lossy link is not taken for a lost one
             age = min(s.proxy.heartbeat_age_s(wall), s.proxy.silence_s(wall))
@@ -788,6 +790,45 @@ class FormationService:
                 self._emit(EventKind.LINK_BACK, s.cfg.id)
                 self._set_phase(s, Phase.ENTERING)
                 s.task = asyncio.create_task(self._rejoin(s), name=f"rejoin-{s.cfg.id}")
+
+    # A heartbeat this much vehicle time after the switch's ACK that does not show the guided
+    # mode is the autopilot's own decision, even before one confirmed the switch (one sent
+    # just before the switch can arrive just after the ACK on a late, jittery link).
+    MODE_GRACE_S = 1.0
+
+    def _check_modes(self) -> None:
+        """An aircraft under the law whose autopilot left the guided interface by itself
+        (a failsafe, a pilot, another GCS) is let go: phase EXTERNAL, out of the formation
+        graph, no more setpoints, never commanded back (standard GCS practice: do not fight
+        the autopilot or whoever took it)."""
+        for s in self.slots:
+            keeping = s.phase is Phase.ARRIVED and self.config.on_arrival == "station_keep"
+            if not (s.phase is Phase.FORMATION or keeping) or s.guided_since_wall is None:
+                continue
+            hb = s.proxy.heartbeat
+            if hb is None or hb.rx_wall_s <= s.guided_since_wall:
+                continue
+            if s.proxy.in_guided():
+                s.guided_confirmed = True
+                continue
+            late = s.proxy.clock.vehicle_span(hb.rx_wall_s - s.guided_since_wall)
+            if not s.guided_confirmed and late < self.MODE_GRACE_S:
+                continue
+            old = s.phase
+            s.phase = Phase.EXTERNAL
+            self._emit(
+                EventKind.PHASE,
+                s.cfg.id,
+                f"{old.value}->{Phase.EXTERNAL.value}: the autopilot switched to "
+                f"{s.proxy.mode_name} by itself; the service lets it go",
+            )
+            log.warning(
+                "%s: left the guided interface by itself (mode %s): no longer commanded",
+                s.cfg.id,
+                s.proxy.mode_name,
+            )
+            if s.index == self.formation.leader and self.law is not None:
+                self._leader_lost()
 
     async def _rejoin(self, slot: Slot) -> None:
         try:
@@ -833,6 +874,7 @@ class FormationService:
     def _tick(self, wall: float) -> str | None:
         self.tick_no += 1
         self._update_links(wall)
+        self._check_modes()
         alt = self.scenario.altitude_m
         q, psi, v, ok = self._fleet_arrays(wall)
         # aircraft not yet under the law: PX4 needs the setpoint stream before and while in
@@ -897,10 +939,11 @@ class FormationService:
         self._record(q, psi, v, heading, speed)
         self._publish(q, psi, v)
         busy = (Phase.FORMATION, Phase.ENTERING, Phase.PAUSED, Phase.CONNECTING, Phase.TAKEOFF)
-        if not any(s.phase in busy for s in self.slots) and any(
-            s.phase is Phase.ARRIVED for s in self.slots
-        ):
-            return "arrived"
+        if not any(s.phase in busy for s in self.slots):
+            if any(s.phase is Phase.ARRIVED for s in self.slots):
+                return "arrived"
+            if all(s.phase in (Phase.EXTERNAL, Phase.HANDED_BACK) for s in self.slots):
+                return "external"  # nothing left to fly: every aircraft is someone else's
         return None
 
     def _loiter_radius(self) -> float | None:
@@ -1220,14 +1263,15 @@ class FormationService:
         todo = [
             s
             for s in self.slots
-            if s.proxy.adapter is not None and s.phase is not Phase.HANDED_BACK
+            if s.proxy.adapter is not None
+            and s.phase not in (Phase.HANDED_BACK, Phase.EXTERNAL)  # never fight a takeover
         ]
         centres = None
         with contextlib.suppress(Exception):  # a spread needs positions; else loiter in place
             q, psi, _, ok = self._fleet_arrays(time.monotonic(), count=False)
-            gone = (
-                (Phase.LOST, Phase.ARRIVED) if self.config.on_arrival == "loiter" else (Phase.LOST,)
-            )
+            gone: tuple[Phase, ...] = (Phase.LOST, Phase.EXTERNAL, Phase.HANDED_BACK)
+            if self.config.on_arrival == "loiter":
+                gone += (Phase.ARRIVED,)
             flying = np.array([s.phase not in gone for s in self.slots]) & ok
             centres = self.loiter_centres(q, psi, flying)
 

@@ -135,3 +135,57 @@ async def test_signed_flight_and_unsigned_impostor_ignored(
     assert flight.metrics is not None and flight.metrics["collisions"] == 0
     assert record["rejected"] >= 20  # every impostor command dropped for its missing signature
     assert record["modes"] == {"OFFBOARD"}, record["modes"]  # and none took effect
+
+
+async def test_autopilot_leaving_offboard_by_itself_is_let_go_and_the_rest_fly_on(
+    fly: Any,
+) -> None:
+    """uav2's setpoints stop reaching it (its inbound link cut, its telemetry still heard):
+    PX4's offboard-loss failsafe takes it to Hold. The service sees the mode in its heartbeat,
+    lets it go (phase external, out of the graph, no setpoints, never commanded back), and
+    the others fly on to their slots."""
+    record: dict[str, Any] = {"modes_after": []}
+
+    async def during(service: Any, sim: Any) -> None:
+        await wait_for(lambda: service.law is not None and service.t_s > 2.0)
+        sim.link("uav2").fault_in.is_cut = True  # only what the service sends is lost
+        await wait_for(lambda: service.slots[1].phase is Phase.EXTERNAL, timeout_s=20.0)
+        record["t_external"] = service.t_s
+        record["active_uav2"] = bool(service.law.state.active[1])
+        sent = service.slots[1].proxy.link.stats.tx_messages
+        record["tx_at_external"] = sent
+        # the link heals: the service must not take the aircraft back (nor fight the mode)
+        sim.link("uav2").fault_in.is_cut = False
+        while True:
+            truth = sim.truth()
+            record["modes_after"].append(truth.modes[truth.index("uav2")])
+            record["tx_now"] = service.slots[1].proxy.link.stats.tx_messages
+            record["others"] = {s.phase for s in service.slots if s.cfg.id != "uav2"}
+            await asyncio.sleep(0.05)
+
+    flight = await fly("paper-fig7-formation.yaml", "px4", during=during)
+    svc = flight.service
+    # ground truth: the simulator's failsafe took it, and it stayed in Hold to the end
+    fs = [e for e in flight.sim.events if e.aircraft == "uav2" and e.kind == "failsafe"]
+    assert fs, [e for e in flight.sim.events if e.aircraft == "uav2"]
+    assert record["modes_after"] and set(record["modes_after"]) == {"LOITER"}
+    assert flight.truth_modes["uav2"] == "LOITER"
+    # the service: an event naming the mode, phase external to the end, out of the graph
+    ev = [
+        e
+        for e in svc._events
+        if e.kind is EventKind.PHASE and e.aircraft == "uav2" and "->external" in e.detail
+    ]
+    assert len(ev) == 1 and "LOITER" in ev[0].detail, ev
+    assert flight.result.phases["uav2"] is Phase.EXTERNAL
+    assert record["active_uav2"] is False
+    # no more setpoints: only heartbeats (1 Hz vehicle: 3 Hz wall) and TIMESYNC (4 Hz wall)
+    wall_s = (flight.result.t_s - record["t_external"]) / 3.0
+    assert record["tx_now"] - record["tx_at_external"] <= 10.0 * wall_s + 5
+    # the rest flew on to their slots and were handed back
+    assert flight.result.reason == "arrived", flight.result
+    others = {k: v for k, v in flight.result.phases.items() if k != "uav2"}
+    assert set(others.values()) == {Phase.HANDED_BACK}, others
+    assert flight.service._arrived[[0, 2, 3, 4]].all()
+    assert flight.metrics is not None and flight.metrics["collisions"] == 0
+    assert flight.sim_collisions == []
