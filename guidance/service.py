@@ -903,6 +903,8 @@ class FormationService:
             heading = np.asarray(sp.heading_rad, dtype=np.float64).reshape(self.n).copy()
             speed = np.asarray(sp.speed_m_s, dtype=np.float64).reshape(self.n).copy()
             arrived = np.asarray(out.arrived, dtype=bool).reshape(self.n)
+            lat_p, lon_p = self.frame.to_geodetic(q[:, 0], q[:, 1])  # the positions the law used
+            lat_p, lon_p = np.asarray(lat_p).reshape(self.n), np.asarray(lon_p).reshape(self.n)
             for s in self.slots:
                 i = s.index
                 keeping = s.phase is Phase.ARRIVED and self.config.on_arrival == "station_keep"
@@ -911,7 +913,9 @@ class FormationService:
                     continue
                 s.heading_cmd, s.speed_cmd = float(heading[i]), float(speed[i])
                 try:
-                    s.proxy.send_setpoint(s.heading_cmd, s.speed_cmd, alt)
+                    s.proxy.send_setpoint(
+                        s.heading_cmd, s.speed_cmd, alt, (float(lat_p[i]), float(lon_p[i]))
+                    )
                 except (LinkError, VehicleStateError, ValueError) as exc:
                     log.warning("%s: setpoint not sent: %s", s.cfg.id, exc)
             self._absorb_events(out)

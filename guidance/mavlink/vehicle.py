@@ -565,9 +565,16 @@ class VehicleProxy:
         await self.command(self._require_adapter().return_mode())
 
     def setpoint_messages(
-        self, heading_rad: float, speed_m_s: float, alt_rel_m: float
+        self,
+        heading_rad: float,
+        speed_m_s: float,
+        alt_rel_m: float,
+        at: tuple[float, float] | None = None,
     ) -> list[Any]:
-        """The adapter's messages for this setpoint from the freshest position (pure)."""
+        """The adapter's messages for this setpoint from the freshest position (pure).
+
+        at: (lat_deg, lon_deg) where the aircraft is predicted to be when the setpoint takes
+        effect (the position the law used); default the last reported position."""
         adapter = self._require_adapter()
         if self.state is None:
             raise VehicleStateError(self.system_id, "no position yet")
@@ -578,14 +585,24 @@ class VehicleProxy:
                 f"setpoint for {self.name} not finite: {heading_rad}, {speed_m_s}, {alt_rel_m}"
             )
         where = self.state.where()
+        if at is not None and math.isfinite(at[0]) and math.isfinite(at[1]):
+            # PX4 follows the line through this point: through where the aircraft will be,
+            # not where it was a telemetry age and a link latency ago
+            where = replace(where, lat_deg=at[0], lon_deg=at[1])
         # Stamp with the projected vehicle clock so the adapter's refresh logic runs on it.
         now_ms = int(self.clock.now_s() * 1000.0)
         where = replace(where, time_boot_ms=now_ms)
         return adapter.setpoint(where, heading_rad, speed_m_s, alt_rel_m)
 
-    def send_setpoint(self, heading_rad: float, speed_m_s: float, alt_rel_m: float) -> int:
+    def send_setpoint(
+        self,
+        heading_rad: float,
+        speed_m_s: float,
+        alt_rel_m: float,
+        at: tuple[float, float] | None = None,
+    ) -> int:
         """Build and send this tick's setpoint; returns the number of messages sent."""
-        msgs = self.setpoint_messages(heading_rad, speed_m_s, alt_rel_m)
+        msgs = self.setpoint_messages(heading_rad, speed_m_s, alt_rel_m, at)
         for m in msgs:
             self.link.send(m, self.system_id)
         return len(msgs)
