@@ -126,19 +126,11 @@ def truth_source(sim: Any) -> Callable[[], tuple[Any, Any, Any]]:
     return read
 
 
-def write_records(
-    config: ServiceConfig, result: FlightResult, out_dir: Path, name: str = ""
-) -> tuple[dict[str, Any] | None, list[Path]]:
-    """metrics.json, trajectories.csv and the plots, as `guidance simulate` writes them."""
+def flight_metrics(config: ServiceConfig, result: FlightResult) -> dict[str, Any]:
+    """`guidance simulate`'s metrics of the flown trajectory, plus how the service ended."""
     from guidance.metrics import compute_metrics
-    from guidance.record import write_metrics_json, write_trajectories_csv
 
-    traj = result.trajectory
-    if traj is None or traj.t.shape[0] < 2:
-        return None, []
-    files: list[Path] = []
-    metrics = compute_metrics(config.scenario, traj)
-    metrics = dict(metrics)
+    metrics = dict(compute_metrics(config.scenario, result.trajectory))
     metrics["service"] = {
         "end_reason": result.reason,
         "ticks": result.stats.ticks,
@@ -146,6 +138,20 @@ def write_records(
         "stale_samples": result.stats.stale_samples,
         "final_phases": {k: v.value for k, v in result.phases.items()},
     }
+    return metrics
+
+
+def write_records(
+    config: ServiceConfig, result: FlightResult, out_dir: Path, name: str = ""
+) -> tuple[dict[str, Any] | None, list[Path]]:
+    """metrics.json, trajectories.csv and the plots, as `guidance simulate` writes them."""
+    from guidance.record import write_metrics_json, write_trajectories_csv
+
+    traj = result.trajectory
+    if traj is None or traj.t.shape[0] < 2:
+        return None, []
+    files: list[Path] = []
+    metrics = flight_metrics(config, result)
     files.append(write_trajectories_csv(out_dir / "trajectories.csv", traj))
     files.append(write_metrics_json(out_dir / "metrics.json", metrics))
     try:
@@ -229,7 +235,10 @@ async def fly(
 
             if mqtt_section is not None:
                 mcfg = MqttConfig.from_mission(
-                    mqtt_section, url_override=mqtt_url, mission_name=mission.name
+                    mqtt_section,
+                    url_override=mqtt_url,
+                    mission_name=mission.name,
+                    base_dir=Path(mission_path).parent,  # a relative tls.ca_file
                 )
             else:
                 assert mqtt_url is not None
@@ -274,6 +283,9 @@ async def fly(
         if out_dir is not None:
             metrics, files = write_records(cfg, result, out_dir, mission.name)
             files.extend(sorted(out_dir.glob("*.tlog")))
+        elif result.trajectory is not None and result.trajectory.t.shape[0] >= 2:
+            # no --out: the metrics are still computed, printed and published
+            metrics = flight_metrics(cfg, result)
         if metrics is not None:
             for o in obs:
                 with contextlib.suppress(Exception):

@@ -114,14 +114,19 @@ class ServiceConfig:
     on_arrival: str = "station_keep"
     # radius the aircraft loiter at when handed back (PARAM_SET at start-up; None: leave it)
     loiter_radius_m: float | None = None
+    # NEAR_MISS when an aircraft's clearance to an obstacle (or its separation from another,
+    # beyond d_coll) is under this margin; COLLISION under 0 / under d_coll (mission's
+    # bridge.mqtt.near_miss_margin_m when it has one)
+    near_miss_margin_m: float = 0.25
     tau_heading_s: float = 0.05
     tau_speed_s: float = 0.05
     inner_dt_s: float | None = None  # default: the scenario's physics_dt_s
 
     def __post_init__(self) -> None:
-        seen: dict[tuple[str, int], str] = {}
+        seen: dict[tuple[ConnectionUrl, int], str] = {}
         for a in self.aircraft:
-            key = (a.url.text, a.system_id)
+            # by the endpoint, not its spelling (ConnectionUrl equality ignores `text`)
+            key = (a.url, a.system_id)
             if key in seen:
                 raise ServiceError(
                     f"aircraft {seen[key]} and {a.id} both use system id {a.system_id} on "
@@ -172,6 +177,9 @@ class ServiceConfig:
             takeoff_alt_m=mission.takeoff.altitude_m,
             sense_obstacles=mission.sensing.obstacle_distance,
         )
+        mqtt = getattr(getattr(mission, "bridge", None), "mqtt", None)
+        if mqtt is not None:
+            cfg = replace(cfg, near_miss_margin_m=float(mqtt.near_miss_margin_m))
         return replace(cfg, **overrides) if overrides else cfg
 
 
@@ -345,8 +353,10 @@ class FormationService:
         self._stalls = np.zeros(self.n, dtype=np.int64)
         self._escapes = np.zeros(self.n, dtype=np.int64)
         self._recorder: Any = None
-        self.links: dict[str, Any] = {}
-        self._unexpected: dict[str, set[int]] = {}
+        self.links: dict[ConnectionUrl, Any] = {}
+        self._unexpected: dict[ConnectionUrl, set[int]] = {}
+        # open contact episodes: (kind, i, j) -> "near_miss" | "collision" (hysteresis)
+        self._contacts: dict[tuple[str, int, int], str] = {}
 
     def _obstacle_ids(self) -> list[str]:
         return [f"o{k + 1}" for k in range(self.scenario.obstacles.m)]
@@ -393,11 +403,13 @@ class FormationService:
                 from guidance.mavlink.signing import SigningConfig
 
                 signing = SigningConfig(key=cfg.signing_key, link_id=0)
-            by_url: dict[str, list[AircraftConfig]] = {}
+            # one link per endpoint: `udp:127.0.0.1:14540` and `udpin://127.0.0.1:14540` are
+            # one socket (ConnectionUrl equality and hash ignore how the URL was spelled)
+            by_url: dict[ConnectionUrl, list[AircraftConfig]] = {}
             for a in cfg.aircraft:
-                by_url.setdefault(a.url.text, []).append(a)
+                by_url.setdefault(a.url, []).append(a)
             scale = cfg.time_scale or 1.0
-            for url_text, group in by_url.items():
+            for url_key, group in by_url.items():
                 tlog = None
                 if cfg.out_dir is not None:
                     from guidance.mavlink.tlog import TlogWriter
@@ -415,9 +427,9 @@ class FormationService:
                         heartbeat_hz=1.0 * scale,
                     )
                 )
-                self.links[url_text] = link
+                self.links[url_key] = link
                 known = {a.system_id for a in group}
-                seen = self._unexpected.setdefault(url_text, set())
+                seen = self._unexpected.setdefault(url_key, set())
 
                 def _new(
                     sysid: int, _msg: Any, known: set[int] = known, seen: set[int] = seen
@@ -428,7 +440,7 @@ class FormationService:
                 link.on_new_system(_new)
             for k, a in enumerate(cfg.aircraft):
                 proxy = VehicleProxy(
-                    self.links[a.url.text],
+                    self.links[a.url],
                     a.system_id,
                     name=a.id,
                     url=a.url.text,
@@ -550,7 +562,7 @@ class FormationService:
         try:
             await p.wait_heartbeat(cfg.connect_timeout_s)
         except LinkError as exc:
-            heard = self._unexpected.get(slot.cfg.url.text, set())
+            heard = self._unexpected.get(slot.cfg.url, set())
             if heard:
                 raise ServiceError(
                     f"{slot.cfg.id}: {exc}; on that endpoint system id(s) "
@@ -719,6 +731,7 @@ class FormationService:
         v = np.zeros(n)
         ve = np.zeros(n)
         vn = np.zeros(n)
+        w = np.zeros(n)
         age = np.zeros(n)
         ok = np.zeros(n, dtype=bool)
         known = [s.rtt_s for s in self.slots if s.rtt_s > 0.0]
@@ -734,6 +747,7 @@ class FormationService:
             lat[i], lon[i] = st.lat_deg, st.lon_deg
             psi[i], v[i] = st.course_rad, st.ground_speed_m_s
             ve[i], vn[i] = st.v_east_m_s, st.v_north_m_s
+            w[i] = st.turn_rate_rad_s
             # predicted to when this tick's setpoint takes effect: time since receipt plus
             # the round trip (telemetry in, setpoint out; the fleet's median until this
             # aircraft has its own sample), at most half a second
@@ -745,7 +759,19 @@ class FormationService:
                 self.stats.stale_samples += 1
             s.last_seq = st.seq
         x, y = self.frame.to_enu(lat, lon)
-        q = np.stack((np.asarray(x) + ve * age, np.asarray(y) + vn * age), axis=1)
+        # along the arc the aircraft is turning on (constant course rate w over the age): a
+        # turning neighbour predicted straight ahead was off by metres and degrees at the gap
+        # of S4, enough for the law to send a follower the other way round an obstacle
+        gs = np.hypot(ve, vn)
+        chi = np.arctan2(vn, ve)
+        dchi = w * age
+        small = np.abs(dchi) < 1e-6
+        safe_w = np.where(small, 1.0, w)
+        dx = np.where(small, ve * age, gs / safe_w * (np.sin(chi + dchi) - np.sin(chi)))
+        dy = np.where(small, vn * age, -gs / safe_w * (np.cos(chi + dchi) - np.cos(chi)))
+        q = np.stack((np.asarray(x) + dx, np.asarray(y) + dy), axis=1)
+        psi = np.where(ok, psi + dchi, psi)
+        psi = np.remainder(psi + np.pi, 2.0 * np.pi) - np.pi
         q[~ok] = 0.0
         return q, psi, v, ok
 
@@ -940,6 +966,7 @@ class FormationService:
                 # outside it steers the aircraft back, the inter-UAV repulsion acting both
                 # ways; the fleet is handed back together (`loiter_centres`) at the end.
                 self.law.clear_arrivals()
+        self._contact_events(q, ok)
         self._record(q, psi, v, heading, speed)
         self._publish(q, psi, v)
         busy = (Phase.FORMATION, Phase.ENTERING, Phase.PAUSED, Phase.CONNECTING, Phase.TAKEOFF)
@@ -949,6 +976,68 @@ class FormationService:
             if all(s.phase in (Phase.EXTERNAL, Phase.HANDED_BACK) for s in self.slots):
                 return "external"  # nothing left to fly: every aircraft is someone else's
         return None
+
+    CONTACT_HYSTERESIS_M = 0.05  # an episode ends this far beyond its threshold
+
+    def _contact_events(self, q: FloatArray, ok: NDArray[np.bool_]) -> None:
+        """NEAR_MISS / COLLISION events from the positions the law used, one per approach:
+        an episode opens when the distance falls under its threshold and closes once it is
+        CONTACT_HYSTERESIS_M beyond it (a near miss that turns into a collision emits both).
+        The details name the aircraft by id (not the runners' "aircraft K" contact records,
+        so `guidance.metrics`, which judges contacts from the trajectory, counts no twice)."""
+        flying = np.array(
+            [s.phase in (Phase.FORMATION, Phase.ARRIVED, Phase.PAUSED) for s in self.slots]
+        )
+        idx = np.flatnonzero(flying & ok)
+        margin = self.config.near_miss_margin_m
+        d_coll = self.scenario.params.d_coll_u_m
+        h = self.CONTACT_HYSTERESIS_M
+        seen: dict[tuple[str, int, int], float] = {}
+        obs = self._obstacles()
+        names = list(self.known_obstacles)
+        if obs.m and idx.size:
+            d = np.hypot(*(q[idx][:, None, :] - obs.centre[None, :, :]).transpose(2, 0, 1))
+            c = d - obs.radius[None, :]
+            for a, k in zip(*np.nonzero(c < margin + h), strict=True):
+                seen[("obstacle", int(idx[a]), int(k))] = float(c[a, k])
+        if idx.size > 1:
+            dq = q[idx][:, None, :] - q[idx][None, :, :]
+            sep = np.hypot(dq[..., 0], dq[..., 1])
+            iu, ju = np.triu_indices(idx.size, 1)
+            near = sep[iu, ju] < d_coll + margin + h
+            for a, b in zip(iu[near], ju[near], strict=True):
+                seen[("aircraft", int(idx[a]), int(idx[b]))] = float(sep[a, b])
+        for key in [k for k in self._contacts if k not in seen]:
+            del self._contacts[key]  # well beyond both thresholds: the episode is over
+        for key, dist in seen.items():
+            kind, i, _j = key
+            coll_at, near_at = (0.0, margin) if kind == "obstacle" else (d_coll, d_coll + margin)
+            state = self._contacts.get(key)
+            if dist < coll_at and state != "collision":
+                self._contacts[key] = "collision"
+                self._emit(
+                    EventKind.COLLISION,
+                    self.slots[i].cfg.id,
+                    self._contact_detail(key, dist, names),
+                )
+            elif dist < near_at and state is None:
+                self._contacts[key] = "near_miss"
+                self._emit(
+                    EventKind.NEAR_MISS,
+                    self.slots[i].cfg.id,
+                    self._contact_detail(key, dist, names),
+                )
+            elif state == "collision" and dist > coll_at + h:
+                self._contacts[key] = "near_miss"  # out of contact, still close: no new event
+            elif state == "near_miss" and dist > near_at + h:
+                del self._contacts[key]
+
+    def _contact_detail(self, key: tuple[str, int, int], dist: float, names: list[str]) -> str:
+        kind, _, j = key
+        if kind == "obstacle":
+            other = names[j] if j < len(names) else f"sensed obstacle #{j - len(names) + 1}"
+            return f"with obstacle {other}: clearance {dist:.2f} m"
+        return f"with {self.slots[j].cfg.id}: separation {dist:.2f} m"
 
     def _loiter_radius(self) -> float | None:
         """The loiter radius asked for, or the largest an autopilot confirmed (it may clamp)."""

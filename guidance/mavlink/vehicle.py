@@ -35,6 +35,7 @@ from guidance.mavlink.errors import LinkError, LinkTimeout
 log = logging.getLogger(__name__)
 
 UINT16_MAX = 65535
+MAX_TURN_RATE_RAD_S = 3.0  # a bound on a fixed-wing's course rate (noise never exceeds it)
 
 
 class LinkLike(Protocol):
@@ -97,6 +98,9 @@ class VehicleState:
     ground_speed_m_s: float
     course_rad: float  # ENU, CCW from east: direction of motion (yaw while near-still)
     yaw_rad: float  # ENU, CCW from east (NaN when unknown)
+    # rate of change of the course over ground (CCW positive), rad/s of vehicle time, from
+    # successive samples (lightly smoothed); 0 while unknown or (nearly) still
+    turn_rate_rad_s: float = 0.0
 
     @property
     def t_s(self) -> float:
@@ -322,6 +326,14 @@ class VehicleProxy:
         if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
             raise ValueError(f"lat/lon out of range: {lat}, {lon}")
         self._seq += 1
+        prev = self.state
+        rate = 0.0
+        if prev is not None and gs > 0.3 and prev.ground_speed_m_s > 0.3:
+            dt = (tb - prev.time_boot_ms) / 1000.0
+            if 0.0 < dt <= 0.5:
+                raw = math.remainder(course - prev.course_rad, 2.0 * math.pi) / dt
+                raw = max(-MAX_TURN_RATE_RAD_S, min(MAX_TURN_RATE_RAD_S, raw))
+                rate = 0.5 * prev.turn_rate_rad_s + 0.5 * raw
         self.state = VehicleState(
             self.system_id,
             self._seq,
@@ -337,6 +349,7 @@ class VehicleProxy:
             gs,
             course,
             yaw,
+            rate,
         )
         self.clock.observe(wall, tb / 1000.0)
         self._state_event.set()

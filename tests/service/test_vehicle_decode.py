@@ -214,3 +214,28 @@ def test_setpoint_needs_heartbeat_and_position() -> None:
     assert speed.get_type() == "PARAM_SET"
     with pytest.raises(ValueError, match="not finite"):
         v.send_setpoint(math.nan, 2.0, 50.0)
+
+
+def test_course_rate_from_successive_samples_smoothed_and_bounded() -> None:
+    reg, v = make()
+    speed = 3.0
+    for k in range(8):  # turning left (CCW in ENU) at 0.5 rad/s, one sample per 20 ms
+        chi = 0.5 * 0.02 * k
+        reg.handlers[1](
+            gpi(
+                1000 + 20 * k,
+                47.0,
+                8.0,
+                vn=speed * math.sin(chi),
+                ve=speed * math.cos(chi),
+                hdg_deg=None,
+            )
+        )
+    assert v.state is not None
+    assert v.state.turn_rate_rad_s == pytest.approx(0.5, rel=0.05)
+    # a reversal of the velocity within one sample is noise, not a turn: bounded
+    reg.handlers[1](gpi(1200, 47.0, 8.0, vn=0.0, ve=-speed, hdg_deg=None))
+    assert abs(v.state.turn_rate_rad_s) <= 0.5 * 0.5 + 0.5 * 3.0 + 1e-9
+    # still: no rate
+    reg.handlers[1](gpi(1220, 47.0, 8.0, vn=0.0, ve=0.0, hdg_deg=10.0))
+    assert v.state.turn_rate_rad_s == 0.0
