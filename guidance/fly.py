@@ -260,9 +260,19 @@ async def fly(
         )
         loop = asyncio.get_running_loop()
         if handle_signals:
+            main_task = asyncio.current_task()
+
+            def on_signal(name: str) -> None:
+                # the first signal: an orderly hand-back; a second one while that is under
+                # way (or stuck): give up waiting, as a user pressing Ctrl-C twice expects
+                if service.stop_requested and main_task is not None:
+                    main_task.cancel()
+                else:
+                    service.request_stop(f"signal {name}")
+
             for sig in (signal.SIGINT, signal.SIGTERM):
                 with contextlib.suppress(NotImplementedError, RuntimeError):
-                    loop.add_signal_handler(sig, service.request_stop, f"signal {sig.name}")
+                    loop.add_signal_handler(sig, on_signal, sig.name)
                     stack.callback(loop.remove_signal_handler, sig)
         if on_started is not None:
             r = on_started(service, simserver)
@@ -351,18 +361,22 @@ def run(args: Any) -> int:
     timeout, a lost leader, a collision); GuidanceError (exit 2 in the CLI) on bad input."""
     install_uvloop()
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    outcome = asyncio.run(
-        fly(
-            args.mission,
-            sim=args.sim,
-            out_dir=args.out,
-            speed=args.speed,
-            mqtt_url=args.mqtt,
-            flavour=args.flavour,
-            live=not args.no_live and sys.stderr.isatty(),
-            connect_timeout_s=args.connect_timeout,
+    try:
+        outcome = asyncio.run(
+            fly(
+                args.mission,
+                sim=args.sim,
+                out_dir=args.out,
+                speed=args.speed,
+                mqtt_url=args.mqtt,
+                flavour=args.flavour,
+                live=not args.no_live and sys.stderr.isatty(),
+                connect_timeout_s=args.connect_timeout,
+            )
         )
-    )
+    except asyncio.CancelledError:  # a second signal during the hand-back
+        print("guidance fly: interrupted during the hand-back", file=sys.stderr)
+        return 130
     print(summary(outcome))
     m = outcome.metrics or {}
     ok = outcome.result.reason == "arrived" and not m.get("collisions")

@@ -384,6 +384,10 @@ class FormationService:
 
     # ---- lifecycle ----------------------------------------------------------------------
 
+    @property
+    def stop_requested(self) -> bool:
+        return self._stop.is_set()
+
     def request_stop(self, reason: str = "stopped") -> None:
         """Ask the flight to end: every aircraft gets its final action, records are flushed."""
         if not self._stop.is_set():
@@ -600,6 +604,14 @@ class FormationService:
             # the spread of the loiter centres assumes this radius, so it is confirmed
             got = await p.set_param(p.adapter.loiter_radius(cfg.loiter_radius_m))
             slot.loiter_radius_m = got
+        elif p.adapter is not None:
+            # not ours to change: read the radius the autopilot will circle at, so the
+            # hand-back spreads the loiter centres by it (circles around the aircraft's own
+            # positions, metres apart, would cross)
+            try:
+                slot.loiter_radius_m = await p.get_param(p.adapter.loiter_radius_param)
+            except LinkError as exc:
+                log.warning("%s: loiter radius not read (%s): loitering in place", slot.cfg.id, exc)
         assert p.heartbeat is not None
         if cfg.takeoff and not p.heartbeat.armed:
             self._set_phase(slot, Phase.TAKEOFF)
@@ -1041,9 +1053,9 @@ class FormationService:
 
     def _loiter_radius(self) -> float | None:
         """The loiter radius asked for, or the largest an autopilot confirmed (it may clamp)."""
-        if self.config.loiter_radius_m is None:
-            return None
         confirmed = [s.loiter_radius_m for s in self.slots if math.isfinite(s.loiter_radius_m)]
+        if self.config.loiter_radius_m is None:
+            return max(confirmed) if confirmed else None
         return max([self.config.loiter_radius_m, *confirmed])
 
     def slot_loiter_centres(self) -> FloatArray | None:

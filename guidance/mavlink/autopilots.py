@@ -274,6 +274,12 @@ class Adapter:
             mavlink.MAV_PARAM_TYPE_REAL32,
         )
 
+    def param_read(self, name: bytes) -> mavlink.MAVLink_message:
+        """PARAM_REQUEST_READ by name (param_index -1): answered by PARAM_VALUE."""
+        return mavlink.MAVLink_param_request_read_message(
+            self.target_system, self.target_component, name, -1
+        )
+
     def loiter_radius(self, radius_m: float) -> mavlink.MAVLink_message:
         """The radius the autopilot loiters (holds) at: NAV_LOITER_RAD / WP_LOITER_RAD."""
         return self.param_set(self.loiter_radius_param, radius_m)

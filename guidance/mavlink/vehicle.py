@@ -530,7 +530,11 @@ class VehicleProxy:
             retries=self.command_retries,
         )
 
-    async def set_param(self, msg: Any) -> float:
+    async def get_param(self, name: bytes) -> float:
+        """The value of one parameter (PARAM_REQUEST_READ, awaiting PARAM_VALUE), with retries."""
+        return await self.set_param(self._require_adapter().param_read(name), echo_only=True)
+
+    async def set_param(self, msg: Any, echo_only: bool = False) -> float:
         """Send a PARAM_SET and await the PARAM_VALUE echo (PARAM protocol), with retries;
         returns the value the vehicle reports (it may clamp)."""
         name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
@@ -550,6 +554,8 @@ class VehicleProxy:
                 await asyncio.sleep(0)
             self.link.send(msg, self.system_id)
             if waiter is None:
+                if echo_only:
+                    raise VehicleStateError(self.system_id, f"cannot read parameter {name}")
                 return float(msg.param_value)
             try:
                 echo = await waiter
