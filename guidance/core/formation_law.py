@@ -292,6 +292,15 @@ def _inter_pairs(q: FloatArray, present: BoolArray, reach: float) -> tuple[IntAr
     return idx[ii].astype(np.intp), idx[jj].astype(np.intp)
 
 
+def _cols3(a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
+    """np.column_stack((a, b, c)) without its per-call overhead."""
+    out = np.empty((a.shape[0], 3))
+    out[:, 0] = a
+    out[:, 1] = b
+    out[:, 2] = c
+    return out
+
+
 class GuidanceLaw:
     """Eq 20 with the LTM weights (eqs 1-10), Alg. 1 and E1-E3, over N aircraft (pure)."""
 
@@ -330,6 +339,7 @@ class GuidanceLaw:
             (0.0, 0.0, 0.0) if self.method == Method.APF else params.k_p, dtype=np.float64
         )
         self._kp_boost = np.array(params.k_p_boost, dtype=np.float64)
+        self._goals_memo: tuple[Formation, FloatArray] | None = None
 
     def with_formation(self, formation: Formation) -> GuidanceLaw:
         """The same law for a changed target, offsets or graph (same number of aircraft)."""
@@ -464,7 +474,10 @@ class GuidanceLaw:
         q_gamma, p_gamma, gamma_stopped = self.gamma(state, t)
 
         # arrival (D22): first entry into |q_i - g_i| <= r_goal
-        goals = f.goals
+        memo = self._goals_memo  # f.goals is a new array per call; the slots change rarely
+        if memo is None or memo[0] is not f:
+            memo = self._goals_memo = (f, f.goals)
+        goals = memo[1]
         to_goal = goals - q
         dist_goal = np.sqrt(to_goal[:, 0] ** 2 + to_goal[:, 1] ** 2)
         new_arrival = act & ~state.arrived & (dist_goal <= prm.r_goal_m)
@@ -476,7 +489,9 @@ class GuidanceLaw:
 
         c = np.cos(psi)
         s = np.sin(psi)
-        p = np.column_stack((v * c, v * s))
+        p = np.empty((n, 2))
+        np.multiply(v, c, out=p[:, 0])
+        np.multiply(v, s, out=p[:, 1])
         p[arrived | ~act] = 0.0
 
         # obstacles and the LTM (eqs 1-7)
@@ -542,7 +557,8 @@ class GuidanceLaw:
 
         # navigation reference (D5, D22)
         q_nav = q_gamma[None, :] + f.eps
-        p_nav = np.tile(p_gamma, (n, 1))
+        p_nav = np.empty((n, 2))
+        p_nav[:] = p_gamma
         if self.plant == Plant.FW and gamma_stopped:
             unit_g = to_goal / np.maximum(dist_goal, 1e-9)[:, None]
             p_nav = lim.v_min_m_s * unit_g
@@ -597,8 +613,7 @@ class GuidanceLaw:
             # next block (seen in the Monte Carlo: a side flip steered into an obstacle).
             hold = float(prm.extra.get("e1_hold_s", 1.0))
             blocked_t = np.where(blocked & ctrl, t, state.blocked_t)
-            with np.errstate(invalid="ignore"):
-                recent = (t - blocked_t) <= hold  # NaN (never blocked) compares False
+            recent = (t - blocked_t) <= hold  # NaN (never blocked) compares False, quietly
             episode = ctrl & (blocked | recent | (mode == esc.MODE_LM))
             side = np.where(episode & state.episode, state.side, 0).astype(np.intp)
             if (episode).any():
@@ -791,7 +806,7 @@ class GuidanceLaw:
         diag = Diagnostics(
             p=ltm.p,
             p_filtered=p_f,
-            weights=np.column_stack((w1, w2, w3)),
+            weights=_cols3(w1, w2, w3),
             escape_mode=mode,
             episode=episode,
             stuck=stuck,
