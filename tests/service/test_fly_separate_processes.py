@@ -117,7 +117,7 @@ def test_separate_sim_and_service_processes_at_speed_5_arrive(tmp_path: Path) ->
     # never a failsafe: the setpoint stream had no gap
     failsafes = [e for e in events if e.get("event") == "failsafe"]
     assert failsafes == [], failsafes
-    assert [e for e in events if e.get("event") == "collision"] == []
+    assert [e for e in events if e.get("event") == "collision"] == [], events
     # ground truth: every aircraft came within r_goal (+ 5 cm of wire rounding) of its slot
     # while in OFFBOARD, then was handed back to a loiter by command
     sc = load_mission(mission).to_scenario()
