@@ -1139,6 +1139,23 @@ class FormationService:
             d_min = float(np.min(d[np.triu_indices(idx.size, 1)]))
             k = max(1.0, (2.0 * r + margin) / max(d_min, 0.05))
         centres: FloatArray = m[None, :] + k * rel + (2.0 * r + margin) * u[None, :]
+        # and every circle clear of the known obstacles: a centre too near one is moved
+        # radially out of it (with the autopilot's own radius, metres, a spread fleet's rear
+        # aircraft circled into the obstacle it had just passed)
+        obs = self._obstacles()
+        for _ in range(3):  # a move away from one obstacle may bring it near another
+            moved = False
+            for k_o in range(obs.m):
+                need = float(obs.radius[k_o]) + r + self.scenario.params.m_s_m + margin
+                d = centres - obs.centre[k_o][None, :]
+                dist = np.hypot(d[:, 0], d[:, 1])
+                near = dist < need
+                if near.any():
+                    moved = True
+                    unit = d[near] / np.maximum(dist[near], 1e-9)[:, None]
+                    centres[near] = obs.centre[k_o][None, :] + need * unit
+            if not moved:
+                break
         return centres
 
     async def _final_action(self, s: Slot, centre: FloatArray | None) -> None:
