@@ -75,14 +75,15 @@ def history_record(h: StallHistory, q: FloatArray, lambda_tick_m: float) -> Stal
     sum_recent = h.sum_recent + q - buf[(pos - size // 2) % size]
     buf[pos] = q
     step = q - h.q_prev
-    still = np.sqrt(step[:, 0] ** 2 + step[:, 1] ** 2) < lambda_tick_m
+    sx, sy = step[:, 0], step[:, 1]
+    still = np.sqrt(sx * sx + sy * sy) < lambda_tick_m
     lit = np.where(still & (h.count > 0), h.lit_count + 1, 0)
     return StallHistory(
         buf,
         h.count + 1,
         pos,
-        np.array(q, dtype=np.float64),
-        lit.astype(np.intp),
+        buf[pos],  # a view of the copy of q just stored: no record writes into an old buf
+        lit.astype(np.intp, copy=False),
         sum_all,
         sum_recent,
     )

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -68,7 +69,7 @@ from guidance.core.light_transmission import (
     near_pairs,
 )
 from guidance.core.params import LawParams, Limits, Method, NavMode, Plant
-from guidance.core.potential_fields import barrier_force, bump, unit_normals
+from guidance.core.potential_fields import barrier_force, bump_s, unit_normals
 from guidance.core.scenario import Formation, Obstacles
 
 
@@ -84,6 +85,7 @@ BoolArray = NDArray[np.bool_]
 _NO_PAIRS = Pairs(
     np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros((0, 2)), np.zeros(0)
 )
+_SMALL_PAIRS_N = 8  # _inter_pairs: up to this many aircraft, plain Python floats
 U_ABS_MAX = 1e6  # m/s^2: a finite ceiling on u before the saturations (spec 1.4 numerics)
 
 
@@ -102,7 +104,7 @@ def reform_adjacency(adjacency: FloatArray, active: BoolArray, leader: int) -> F
     if not 0 <= leader < n:
         raise ValueError(f"reform_adjacency: leader {leader} is not an aircraft index")
     lost = ~act
-    if (lost).any():
+    if np.count_nonzero(lost):
         for _ in range(n):
             via = (a[:, lost].astype(np.int64) @ a[lost, :].astype(np.int64)) > 0
             grown = a | via
@@ -137,7 +139,7 @@ def promote_leader(
     act = np.asarray(active, dtype=bool).reshape(-1)
     if act.shape != (formation.n,):
         raise ValueError(f"promote_leader: active must have {formation.n} entries")
-    if not (act).any():
+    if not np.count_nonzero(act):
         raise ValueError("promote_leader: no active aircraft to lead")
     if new_leader is None:
         d = np.sqrt(np.sum((formation.eps - formation.eps[formation.leader]) ** 2, axis=1))
@@ -185,7 +187,12 @@ def navigation_term(
 
 
 def unreachable_by_turning(
-    q: FloatArray, psi: FloatArray, v: FloatArray, goal: FloatArray, limits: Limits
+    q: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    goal: FloatArray,
+    limits: Limits,
+    cos_sin: tuple[FloatArray, FloatArray] | None = None,
 ) -> BoolArray:
     """D22 capture: the goal lies inside the minimum-radius turn circle on its own side.
 
@@ -193,14 +200,18 @@ def unreachable_by_turning(
     toward it and settles into a loiter around its slot just outside r_goal (seen in the
     Monte Carlo: orbits at 0.53-0.58 m with r_goal = R_min = 0.5 m). Flying straight until
     the goal leaves the circle, then turning in, is the Dubins way out.
+    `cos_sin` = (cos psi, sin psi) when the caller has them already.
     """
     r_turn = v / turn_rate_limit(v, limits)
-    c, s = np.cos(psi), np.sin(psi)
-    rel = goal - q
-    side = np.where(c * rel[:, 1] - s * rel[:, 0] >= 0.0, 1.0, -1.0)
-    centre = q + (side * r_turn)[:, None] * np.column_stack((-s, c))
-    off = goal - centre
-    return np.asarray(off[:, 0] ** 2 + off[:, 1] ** 2 < (r_turn * (1.0 - 1e-9)) ** 2, dtype=bool)
+    c, s = (np.cos(psi), np.sin(psi)) if cos_sin is None else cos_sin
+    gx, gy = goal[:, 0], goal[:, 1]
+    qx, qy = q[:, 0], q[:, 1]
+    side = np.where(c * (gy - qy) - s * (gx - qx) >= 0.0, 1.0, -1.0)
+    sr = side * r_turn
+    # the same operations as q + sr (-s, c) column by column (bit for bit)
+    ox = gx - (qx + sr * -s)
+    oy = gy - (qy + sr * c)
+    return np.asarray(ox * ox + oy * oy < (r_turn * (1.0 - 1e-9)) ** 2, dtype=bool)
 
 
 @dataclass(frozen=True)
@@ -267,6 +278,20 @@ class LawState:
     source_leader: int
 
 
+_D = TypeVar("_D")
+
+
+def _build(cls: type[_D], **fields: object) -> _D:
+    """cls(**fields) without the frozen dataclass __init__ (one object.__setattr__ per field).
+
+    For the per-tick LawState, Diagnostics and TickOutput, which have no __post_init__ and
+    get every field from the tick (tests/core/test_fast_paths.py checks the field sets).
+    """
+    obj = object.__new__(cls)
+    obj.__dict__.update(fields)
+    return obj
+
+
 def duv_z_le(d: FloatArray, reach: float) -> BoolArray:
     """|d| <= reach per row."""
     return np.asarray(d[:, 0] ** 2 + d[:, 1] ** 2 <= reach * reach, dtype=bool)
@@ -279,6 +304,22 @@ def _inter_pairs(q: FloatArray, present: BoolArray, reach: float) -> tuple[IntAr
     if n < 2:
         e = np.zeros(0, dtype=np.intp)
         return e, e.copy()
+    if n <= _SMALL_PAIRS_N:
+        # plain floats for a small fleet: the same sums and comparison as the dense branch
+        # (x**2 is x*x in numpy), in its row-major order
+        xs, ys, ids = q[idx, 0].tolist(), q[idx, 1].tolist(), idx.tolist()
+        r2 = reach * reach
+        il: list[int] = []
+        jl: list[int] = []
+        for a in range(n):
+            xa, ya = xs[a], ys[a]
+            for b in range(n):
+                if a != b:
+                    dx, dy = xa - xs[b], ya - ys[b]
+                    if dx * dx + dy * dy <= r2:
+                        il.append(ids[a])
+                        jl.append(ids[b])
+        return np.array(il, dtype=np.intp), np.array(jl, dtype=np.intp)
     qp = q[idx]
     if n * n <= DENSE_PAIR_LIMIT:
         dq = qp[:, None, :] - qp[None, :, :]
@@ -395,23 +436,30 @@ class GuidanceLaw:
         n = self.formation.n
         if q.shape != (n, 2):
             raise ValueError(f"q must have shape ({n}, 2), got {q.shape}")
-        if not (np.isfinite(q)).all():
+        if np.count_nonzero(np.isfinite(q)) != q.size:
             raise ValueError("q must be finite")
         return q
 
     def gamma(self, state: LawState, t: float) -> tuple[FloatArray, FloatArray, bool]:
         """D5: the navigation point q_gamma(t), its velocity p_gamma and whether it has stopped."""
         target = state.gamma_target
-        anchor = state.gamma_anchor
-        to_t = target - anchor
-        dist = math.hypot(float(to_t[0]), float(to_t[1]))
+        # plain floats (2 components): the same IEEE operations as the array expressions
+        tx, ty = target.tolist()
+        ax, ay = state.gamma_anchor.tolist()
+        dx, dy = tx - ax, ty - ay
+        dist = math.hypot(dx, dy)
         if self.params.nav_mode == NavMode.STATIC or dist <= 1e-12:
             return np.array(target, dtype=np.float64), np.zeros(2), True
-        e = to_t / dist
-        travelled = self.params.v_ref_m_s * max(0.0, t - state.gamma_anchor_t)
+        ex, ey = dx / dist, dy / dist
+        v_ref = self.params.v_ref_m_s
+        travelled = v_ref * max(0.0, t - state.gamma_anchor_t)
         if travelled >= dist:
             return np.array(target, dtype=np.float64), np.zeros(2), True
-        return anchor + travelled * e, self.params.v_ref_m_s * e, False
+        return (
+            np.array((ax + travelled * ex, ay + travelled * ey)),
+            np.array((v_ref * ex, v_ref * ey)),
+            False,
+        )
 
     # ------------------------------------------------------------------ tick
     def tick(
@@ -432,9 +480,9 @@ class GuidanceLaw:
         v = np.asarray(v, dtype=np.float64).reshape(-1)
         if psi.shape != (n,) or v.shape != (n,):
             raise ValueError(f"psi and v must have {n} entries, got {psi.shape}, {v.shape}")
-        if not ((np.isfinite(psi)).all() and (np.isfinite(v)).all()):
+        if np.count_nonzero(np.isfinite(psi)) + np.count_nonzero(np.isfinite(v)) != 2 * n:
             raise ValueError("psi and v must be finite")
-        if (v < 0.0).any():
+        if np.count_nonzero(v < 0.0):
             raise ValueError("v must be >= 0 (a speed)")
         if not math.isfinite(t):
             raise ValueError("t must be finite")
@@ -457,12 +505,12 @@ class GuidanceLaw:
             state.source_adjacency is f.adjacency
             or np.array_equal(state.source_adjacency, f.adjacency)
         )
-        if not (same_graph and np.array_equal(act, state.active)):
+        if not (same_graph and act.tolist() == state.active.tolist()):
             adjacency = reform_adjacency(f.adjacency, act, f.leader)
 
         # navigation point (re-anchored if the target changed)
         gamma_anchor, gamma_anchor_t = state.gamma_anchor, state.gamma_anchor_t
-        if not np.array_equal(state.gamma_target, f.target):
+        if state.gamma_target.tolist() != np.asarray(f.target, dtype=np.float64).tolist():
             qg_now, _, _ = self.gamma(state, state.t if not first else t)
             gamma_anchor, gamma_anchor_t = qg_now, (state.t if not first else t)
             state = replace(
@@ -483,7 +531,7 @@ class GuidanceLaw:
         new_arrival = act & ~state.arrived & (dist_goal <= prm.r_goal_m)
         arrived = state.arrived | new_arrival
         arrival_t = np.where(new_arrival, t, state.arrival_t)
-        for i in _nz(new_arrival) if new_arrival.any() else ():
+        for i in _nz(new_arrival) if np.count_nonzero(new_arrival) else ():
             events.append(CoreEvent(int(i), "arrived"))
         ctrl = act & ~arrived
 
@@ -492,7 +540,8 @@ class GuidanceLaw:
         p = np.empty((n, 2))
         np.multiply(v, c, out=p[:, 0])
         np.multiply(v, s, out=p[:, 1])
-        p[arrived | ~act] = 0.0
+        if np.count_nonzero(ctrl) != n:
+            p[~ctrl] = 0.0
 
         # obstacles and the LTM (eqs 1-7)
         centre, radius = obstacles.centre, obstacles.radius
@@ -507,7 +556,7 @@ class GuidanceLaw:
         p_now = np.where(ctrl, ltm.p, 1.0)
         # D11: initialise P_f = P at the first tick (P_f is never NaN after it)
         p_f = p_now.copy() if first else filter_transmission(state.p_f, p_now, dt, prm.tau_p_s)
-        for i in _nz(ltm.collided & ctrl) if ltm.collided.any() else ():
+        for i in _nz(ltm.collided & ctrl) if np.count_nonzero(ltm.collided) else ():
             events.append(CoreEvent(int(i), "limit_violation"))
 
         # Alg. 1: exits first, then new stalls (Def. 2, E2, E3)
@@ -515,11 +564,11 @@ class GuidanceLaw:
         mode, mode_t0, k_p = state.mode.copy(), state.mode_t0.copy(), state.k_p.copy()
         stalls, escapes = state.stalls.copy(), state.escapes.copy()
         exit_now = np.zeros(n, dtype=bool)
-        if boosting and (mode != esc.MODE_NONE).any():
+        if boosting and np.count_nonzero(mode != esc.MODE_NONE):
             in_esc = ctrl & (mode != esc.MODE_NONE)
             age = t - mode_t0
             lm = in_esc & (mode == esc.MODE_LM)
-            if (lm).any():
+            if np.count_nonzero(lm):
                 ready = np.zeros(n, dtype=bool)
                 lm_i = _nz(lm & (age >= prm.t_esc_min_s))
                 if lm_i.size:
@@ -527,7 +576,7 @@ class GuidanceLaw:
                 exit_now |= lm & (ready | (age >= prm.t_esc_max_s))
             exit_now |= in_esc & (mode == esc.MODE_NR) & (age >= prm.t_esc_max_s)
             exit_now |= (mode != esc.MODE_NONE) & (arrived | ~act)
-            for i in _nz(exit_now) if exit_now.any() else ():
+            for i in _nz(exit_now) if np.count_nonzero(exit_now) else ():
                 events.append(CoreEvent(int(i), "escape_end", esc.MODE_NAMES[int(mode[i])]))
             mode[exit_now] = esc.MODE_NONE
             mode_t0[exit_now] = np.nan
@@ -568,6 +617,7 @@ class GuidanceLaw:
         side = np.zeros(n, dtype=np.intp)
         subgoal = np.full((n, 2), np.nan)
         gap_bounds = np.full((n, 2), -1, dtype=np.intp)
+        any_gap = False  # gap_bounds still all -1 (no pair can be `through` a gap)
         blocked_t = state.blocked_t
         f_dis = np.ones(n)
         sep_on = ltm_apf and prm.sep_enabled
@@ -616,16 +666,17 @@ class GuidanceLaw:
             recent = (t - blocked_t) <= hold  # NaN (never blocked) compares False, quietly
             episode = ctrl & (blocked | recent | (mode == esc.MODE_LM))
             side = np.where(episode & state.episode, state.side, 0).astype(np.intp)
-            if (episode).any():
+            if np.count_nonzero(episode):
                 psi_ref = np.arctan2(to_goal[:, 1], to_goal[:, 0])
                 chosen, chosen_side, cand = self._choose(
                     q, psi, psi_ref, episode, side, e_pairs, e_centre, e_dlim, e_rav
                 )
                 has = chosen >= 0
-                if (has).any():
+                if np.count_nonzero(has):
                     hi = _nz(has)
                     subgoal[hi] = cand.subgoal[chosen[hi]]
                     gap_bounds[hi] = cand.bounds[chosen[hi]]
+                    any_gap = True
                     side[hi] = np.where(side[hi] == 0, chosen_side[hi], side[hi])
                     q_nav[hi] = subgoal[hi]
                     if self.plant == Plant.FW:
@@ -647,17 +698,16 @@ class GuidanceLaw:
             pi = pairs.i
             dl = d_lim[pairs.o]
             nhat = unit_normals(pairs.d, pairs.z)
-            mag = (
-                prm.c1_beta * w2[pi] * barrier_force(pairs.z - dl, prm.b0_bar, prm.c0_m, prm.rho0_m)
-            )
+            s_o = pairs.z - dl  # the barrier's s (eq 9), also the bump's and the domain's
+            mag = prm.c1_beta * w2[pi] * barrier_force(s_o, prm.b0_bar, prm.c0_m, prm.rho0_m)
             force = mag[:, None] * nhat
             if ltm_apf:
                 nr = mode[pi] == esc.MODE_NR
-                if (nr).any():
+                if np.count_nonzero(nr):
                     dg = goals[pi] - centre[pairs.o]
                     zg = np.sqrt(dg[:, 0] ** 2 + dg[:, 1] ** 2)
                     nr &= (zg > dl) & (zg <= dl + prm.rho0_m)
-                    if (nr).any():
+                    if np.count_nonzero(nr):
                         k = _nz(nr)
                         eg = to_goal[pi[k]] / np.maximum(dist_goal[pi[k]], 1e-9)[:, None]
                         force[k] = esc.nr_projection(force[k], eg)
@@ -666,17 +716,19 @@ class GuidanceLaw:
             # points back, away from the sub-goal (as E3 does toward the goal); otherwise the
             # two walls' summed push-back makes a local minimum at the mouth of every gap
             # (seen in random fields: a UAV circling in front of a 1.5 m gap).
-            through = (pairs.o == gap_bounds[pi, 0]) | (pairs.o == gap_bounds[pi, 1])
-            if (through).any():
+            through = (
+                (pairs.o == gap_bounds[pi, 0]) | (pairs.o == gap_bounds[pi, 1]) if any_gap else None
+            )
+            if through is not None and np.count_nonzero(through):
                 k = _nz(through)
                 to_s = subgoal[pi[k]] - q[pi[k]]
                 es = to_s / np.maximum(np.sqrt(np.sum(to_s * to_s, axis=1)), 1e-9)[:, None]
                 force[k] = esc.nr_projection(force[k], es)
-            h = bump(pairs.z, dl, prm.rho0_m)
+            h = bump_s(s_o, prm.rho0_m)
             rel = p[pi] - p_nav[pi]
             radial = np.sum(nhat * rel, axis=1)
             force -= (prm.c2_beta * h * radial)[:, None] * nhat
-            repelled[pi[pairs.z - dl <= prm.rho0_m]] = True
+            repelled[pi[s_o <= prm.rho0_m]] = True
             u_beta[:, 0] += np.bincount(pi, weights=force[:, 0], minlength=n)
             u_beta[:, 1] += np.bincount(pi, weights=force[:, 1], minlength=n)
         # E4 (extension, ltm-apf only): one pair search covers both the eq 10 domain and the
@@ -714,12 +766,9 @@ class GuidanceLaw:
                 separating[ii[busy]] = True
             zuv = np.sqrt(duv[:, 0] ** 2 + duv[:, 1] ** 2)
             nhat = unit_normals(duv, zuv)
-            mag = (
-                prm.c1_beta
-                * w3[ii]
-                * barrier_force(zuv - prm.d_lim_u_m, prm.b1_bar, prm.c1_m, prm.rho1_m)
-            )
-            h = bump(zuv, prm.d_lim_u_m, prm.rho1_m)
+            s_u = zuv - prm.d_lim_u_m
+            mag = prm.c1_beta * w3[ii] * barrier_force(s_u, prm.b1_bar, prm.c1_m, prm.rho1_m)
+            h = bump_s(s_u, prm.rho1_m)
             radial = np.sum(nhat * (p[ii] - p[jj]), axis=1)
             force = (mag - prm.c2_beta * h * radial)[:, None] * nhat
             u_beta[:, 0] += np.bincount(ii, weights=force[:, 0], minlength=n)
@@ -730,7 +779,8 @@ class GuidanceLaw:
 
         u = u_alpha + u_beta + u_gamma
         u = np.where(ctrl[:, None], u, 0.0)
-        if not np.isfinite(u).all():  # cannot happen by construction; never pass it on
+        # not finite: cannot happen by construction; never pass it on
+        if np.count_nonzero(np.isfinite(u)) != u.size:
             u = np.nan_to_num(u, nan=0.0, posinf=U_ABS_MAX, neginf=-U_ABS_MAX)
         u_norm = np.sqrt(u[:, 0] ** 2 + u[:, 1] ** 2)
         u = u * np.minimum(1.0, U_ABS_MAX / np.maximum(u_norm, 1e-300))[:, None]  # keep direction
@@ -746,7 +796,7 @@ class GuidanceLaw:
             lead_h = self.control_dt_s / self._heading_gain
             if gamma_stopped:
                 straight = ctrl & ~episode & ~repelled
-                straight &= unreachable_by_turning(q, psi, v_eff, goals, lim)
+                straight &= unreachable_by_turning(q, psi, v_eff, goals, lim, (c, s))
                 n_psi = np.where(straight, 0.0, n_psi)
                 cap_r = prm.capture_r_m
                 if ltm_apf and cap_r > 0.0:
@@ -758,7 +808,7 @@ class GuidanceLaw:
                     # the leader orbiting its slot at 0.6 m for 30 s)
                     pursue = ctrl & ~episode & ~repelled & ~separating & ~straight
                     pursue &= dist_goal < cap_r
-                    if (pursue).any():
+                    if np.count_nonzero(pursue):
                         off = wrap(np.arctan2(to_goal[:, 1], to_goal[:, 0]) - psi)
                         w_lim = turn_rate_limit(v_eff, lim)
                         n_pur = np.clip(off / lead_h, -w_lim, w_lim)
@@ -780,7 +830,8 @@ class GuidanceLaw:
             )
             setpoint = Setpoint(heading, speed, np.full(n, self.altitude_m))
 
-        new_state = LawState(
+        new_state = _build(
+            LawState,
             t=float(t),
             gamma_anchor=gamma_anchor,
             gamma_anchor_t=gamma_anchor_t,
@@ -803,7 +854,8 @@ class GuidanceLaw:
             source_adjacency=f.adjacency,
             source_leader=f.leader,
         )
-        diag = Diagnostics(
+        diag = _build(
+            Diagnostics,
             p=ltm.p,
             p_filtered=p_f,
             weights=_cols3(w1, w2, w3),
@@ -816,7 +868,15 @@ class GuidanceLaw:
             q_gamma=q_gamma,
             p_gamma=p_gamma,
         )
-        return new_state, TickOutput(setpoint, u, arrived, tuple(events), diag)
+        out = _build(
+            TickOutput,
+            setpoint=setpoint,
+            u=u,
+            arrived=arrived,
+            events=tuple(events),
+            diagnostics=diag,
+        )
+        return new_state, out
 
     def _choose(
         self,
@@ -859,7 +919,7 @@ class GuidanceLaw:
         # other side asks a fixed-wing already committed to one side for a turn back across
         # the obstacle's face (seen in the Monte Carlo: contacts under turn-rate saturation)
         flip = rows & (side != 0) & (chosen >= 0) & (chosen_side != side)
-        if prm.e1_keep_side and (flip).any() and pairs.k:
+        if prm.e1_keep_side and np.count_nonzero(flip) and pairs.k:
             # only a flip whose turn cannot be flown: the minimum-radius turn circle on the
             # side of the turn toward the new sub-goal cuts an obstacle's limit circle
             turn = wrap(cand.direction[np.maximum(chosen, 0)] - psi)
@@ -874,7 +934,7 @@ class GuidanceLaw:
         else:
             flip[:] = False
         retry = rows & ((chosen < 0) | flip)
-        if (retry).any():
+        if np.count_nonzero(retry):
             back = find(retry, math.pi)
             ch2, cs2 = avs.select(back, n, psi, psi_ref, side, prm.tie_tolerance)
             off = cand.aircraft.shape[0]

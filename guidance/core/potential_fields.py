@@ -30,9 +30,9 @@ def _scatter(idx: IntArray, values: FloatArray, n: int) -> FloatArray:
 def barrier_phi(s: FloatArray, b_bar: float, c: float) -> FloatArray:
     """Eq 9 (spec 1.4): phi(s) = (b/c) e^{-s/c} / (1 - e^{-s/c})^2 = -dU/ds of b/(e^{s/c} - 1)."""
     s_eff = np.maximum(s, S_EFF_MIN_M)
-    x = s_eff / c
-    one_minus = -np.expm1(-x)
-    return np.asarray((b_bar / c) * np.exp(-x) / (one_minus * one_minus), dtype=np.float64)
+    neg_x = -(s_eff / c)
+    one_minus = -np.expm1(neg_x)
+    return np.asarray((b_bar / c) * np.exp(neg_x) / (one_minus * one_minus), dtype=np.float64)
 
 
 def barrier_potential(s: FloatArray, b_bar: float, c: float, rho: float) -> FloatArray:
@@ -110,6 +110,11 @@ def obstacle_gradient(
 
 def bump(z: FloatArray, d_lim: FloatArray | float, rho: float) -> FloatArray:
     """Eqs 32-33 (spec 1.9): h = 1 for s_r < 0.5, cosine to 0 at s_r = 1, s_r = (z - d_lim)/rho."""
-    sr = (z - d_lim) / rho
+    return bump_s(z - d_lim, rho)
+
+
+def bump_s(s: FloatArray, rho: float) -> FloatArray:
+    """Eqs 32-33 as `bump`, given s = z - d_lim already (s_r = s / rho)."""
+    sr = s / rho
     mid = 0.5 * (1.0 + np.cos(math.pi * (sr - 0.5) / 0.5))
     return np.where(sr < 0.5, 1.0, np.where(sr <= 1.0, mid, 0.0))

@@ -253,3 +253,63 @@ def test_contact_gate_equals_a_plain_double_loop() -> None:
         assert _could_touch(q, field, 0.2, reach) == plain
         hits += plain
     assert 50 < hits < 350
+
+
+def test_small_inter_pairs_equal_the_dense_search(monkeypatch: pytest.MonkeyPatch) -> None:
+    rng = np.random.default_rng(11)
+    for trial in range(300):
+        n = int(rng.integers(0, 9))
+        q = rng.uniform(-3.0, 3.0, (n, 2))
+        if trial % 5 == 0 and n > 1:
+            q[1] = q[0]  # coincident aircraft
+        present = rng.random(n) < 0.8
+        reach = float(rng.choice([0.5, 1.2, 2.0, 4.0]))
+        small = fl._inter_pairs(q, present, reach)
+        with monkeypatch.context() as mp:
+            mp.setattr(fl, "_SMALL_PAIRS_N", -1)
+            dense = fl._inter_pairs(q, present, reach)
+        assert _same(small[0], dense[0]) and _same(small[1], dense[1]), trial
+
+
+def test_unreachable_by_turning_with_given_cos_sin_is_the_same() -> None:
+    from guidance.core.params import Limits
+
+    rng = np.random.default_rng(3)
+    q = rng.uniform(-2.0, 2.0, (200, 2))
+    goal = q + rng.uniform(-1.0, 1.0, (200, 2))
+    psi = rng.uniform(-math.pi, math.pi, 200)
+    v = rng.uniform(1.0, 7.0, 200)
+    own = fl.unreachable_by_turning(q, psi, v, goal, Limits())
+    given = fl.unreachable_by_turning(q, psi, v, goal, Limits(), (np.cos(psi), np.sin(psi)))
+    assert _same(own, given) and own.any() and not own.all()
+
+
+def test_tick_outputs_carry_every_dataclass_field() -> None:
+    """The tick builds its results without __init__ (fl._build): no field may be missing."""
+    import dataclasses
+
+    from guidance.core.params import LawParams, Limits, Method, Plant
+    from guidance.core.scenario import Formation, Obstacles
+
+    adj = np.zeros((3, 3))
+    adj[1:, 0] = 1.0
+    eps = np.array([[0.0, 0.0], [-1.5, 1.5], [-1.5, -1.5]])
+    law = fl.GuidanceLaw(
+        Formation(adj, eps, 0, np.array([20.0, 0.0])),
+        LawParams(),
+        Limits(),
+        Method.LTM_APF,
+        Plant.FW,
+        0.05,
+    )
+    q = np.array([[0.0, 0.0], [-1.0, 1.0], [-1.0, -1.0]])
+    state = law.initial_state(q, 0.0)
+    obstacles = Obstacles(np.array([[4.0, 0.3]]), np.array([0.8]))
+    state, out = law.tick(state, q, np.zeros(3), np.full(3, 2.5), obstacles, 0.0)
+    for obj in (state, out, out.diagnostics):
+        names = {f.name for f in dataclasses.fields(obj)}  # type: ignore[arg-type]
+        assert set(vars(obj)) == names, type(obj).__name__
+    rebuilt = fl.LawState(**{k: getattr(state, k) for k in vars(state)})
+    assert vars(rebuilt).keys() == vars(state).keys()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        state.t = 1.0  # type: ignore[misc]
