@@ -540,7 +540,8 @@ class GuidanceLaw:
         p = np.empty((n, 2))
         np.multiply(v, c, out=p[:, 0])
         np.multiply(v, s, out=p[:, 1])
-        if np.count_nonzero(ctrl) != n:
+        all_ctrl = np.count_nonzero(ctrl) == n  # then np.where(ctrl, x, y) is x
+        if not all_ctrl:
             p[~ctrl] = 0.0
 
         # obstacles and the LTM (eqs 1-7)
@@ -613,13 +614,14 @@ class GuidanceLaw:
             p_nav = lim.v_min_m_s * unit_g
 
         # E1: avoidance episodes (ltm-apf only)
-        episode = np.zeros(n, dtype=bool)
-        side = np.zeros(n, dtype=np.intp)
+        if not ltm_apf:  # ltm-apf sets episode, side and f_dis in E1 below
+            episode = np.zeros(n, dtype=bool)
+            side = np.zeros(n, dtype=np.intp)
+            f_dis = np.ones(n)
         subgoal = np.full((n, 2), np.nan)
         gap_bounds = np.full((n, 2), -1, dtype=np.intp)
         any_gap = False  # gap_bounds still all -1 (no pair can be `through` a gap)
         blocked_t = state.blocked_t
-        f_dis = np.ones(n)
         sep_on = ltm_apf and prm.sep_enabled
         if ltm_apf:
             # Extension: aircraft that have arrived (D22: frozen, loitering at their slot)
@@ -778,12 +780,16 @@ class GuidanceLaw:
         u_gamma = navigation_term(q, p, q_nav, p_nav, prm)
 
         u = u_alpha + u_beta + u_gamma
-        u = np.where(ctrl[:, None], u, 0.0)
+        if not all_ctrl:
+            u = np.where(ctrl[:, None], u, 0.0)
         # not finite: cannot happen by construction; never pass it on
         if np.count_nonzero(np.isfinite(u)) != u.size:
             u = np.nan_to_num(u, nan=0.0, posinf=U_ABS_MAX, neginf=-U_ABS_MAX)
         u_norm = np.sqrt(u[:, 0] ** 2 + u[:, 1] ** 2)
-        u = u * np.minimum(1.0, U_ABS_MAX / np.maximum(u_norm, 1e-300))[:, None]  # keep direction
+        if np.count_nonzero(u_norm > U_ABS_MAX):  # else the factor below is exactly 1.0
+            u = (
+                u * np.minimum(1.0, U_ABS_MAX / np.maximum(u_norm, 1e-300))[:, None]
+            )  # direction kept
 
         # kinematics (eqs 16-19)
         if self.plant == Plant.FW:
@@ -814,9 +820,14 @@ class GuidanceLaw:
                         n_pur = np.clip(off / lead_h, -w_lim, w_lim)
                         n_psi = np.where(pursue, n_pur, n_psi)
             lead_v = self.control_dt_s / self._speed_gain
-            heading = np.where(ctrl, wrap(psi + n_psi * lead_h), psi)
+            heading = wrap(psi + n_psi * lead_h)
+            if not all_ctrl:
+                heading = np.where(ctrl, heading, psi)
             speed = np.minimum(
-                np.maximum(v_eff + np.where(ctrl, n_v * lead_v, 0.0), lim.v_min_m_s),
+                np.maximum(
+                    v_eff + (n_v * lead_v if all_ctrl else np.where(ctrl, n_v * lead_v, 0.0)),
+                    lim.v_min_m_s,
+                ),
                 lim.v_max_m_s,
             )
             setpoint = Setpoint(heading, speed, np.full(n, self.altitude_m))

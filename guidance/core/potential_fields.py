@@ -76,6 +76,9 @@ def attraction_gradient(
 
 def unit_normals(d: FloatArray, z: FloatArray) -> FloatArray:
     """Eq 33: Lambda = (q_i - q_o)/|q_i - q_o|, and 0 where z = 0."""
+    if np.count_nonzero(z > 0.0) == z.shape[0]:  # the usual case: the same d / z, fewer calls
+        out: FloatArray = d / z[:, None]
+        return out
     safe = np.where(z > 0.0, z, 1.0)
     return np.where((z > 0.0)[:, None], d / safe[:, None], 0.0)
 
