@@ -169,9 +169,9 @@ def consensus_term(
 ) -> FloatArray:
     """Eq 20 u_alpha = f_dis sum_j a_ij [-c1a k_a w1 e_ij + c2a (p_j - p_i)] (D3, D4, D19)."""
     r = q - eps
-    deg = adjacency.sum(axis=1)
-    e_sum = deg[:, None] * r - adjacency @ r
-    p_sum = adjacency @ p - deg[:, None] * p
+    deg = np.add.reduce(adjacency, axis=1)[:, None]  # adjacency.sum(axis=1), without its wrapper
+    e_sum = deg * r - adjacency @ r
+    p_sum = adjacency @ p - deg * p
     out: FloatArray = f_dis[:, None] * (
         -prm.c1_alpha * prm.k_a * w1[:, None] * e_sum + prm.c2_alpha * p_sum
     )
@@ -307,18 +307,21 @@ def _inter_pairs(q: FloatArray, present: BoolArray, reach: float) -> tuple[IntAr
     if n <= _SMALL_PAIRS_N:
         # plain floats for a small fleet: the same sums and comparison as the dense branch
         # (x**2 is x*x in numpy), in its row-major order
-        xs, ys, ids = q[idx, 0].tolist(), q[idx, 1].tolist(), idx.tolist()
+        # (each unordered pair once: (-x)*(-x) == x*x exactly, so the test is symmetric)
+        pts = (q if n == q.shape[0] else q[idx]).tolist()
+        ids = idx.tolist()
         r2 = reach * reach
-        il: list[int] = []
-        jl: list[int] = []
-        for a in range(n):
-            xa, ya = xs[a], ys[a]
-            for b in range(n):
-                if a != b:
-                    dx, dy = xa - xs[b], ya - ys[b]
-                    if dx * dx + dy * dy <= r2:
-                        il.append(ids[a])
-                        jl.append(ids[b])
+        near = [[False] * n for _ in range(n)]
+        for a in range(n - 1):
+            xa, ya = pts[a]
+            row = near[a]
+            for b in range(a + 1, n):
+                xb, yb = pts[b]
+                dx, dy = xa - xb, ya - yb
+                if dx * dx + dy * dy <= r2:
+                    row[b] = near[b][a] = True
+        il = [ids[a] for a in range(n) for b in range(n) if near[a][b]]
+        jl = [ids[b] for a in range(n) for b in range(n) if near[a][b]]
         return np.array(il, dtype=np.intp), np.array(jl, dtype=np.intp)
     qp = q[idx]
     if n * n <= DENSE_PAIR_LIMIT:

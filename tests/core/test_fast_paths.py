@@ -313,3 +313,18 @@ def test_tick_outputs_carry_every_dataclass_field() -> None:
     assert vars(rebuilt).keys() == vars(state).keys()
     with pytest.raises(dataclasses.FrozenInstanceError):
         state.t = 1.0  # type: ignore[misc]
+
+
+def test_unit_normals_fast_case_equals_the_guarded_formula() -> None:
+    from guidance.core.potential_fields import unit_normals
+
+    rng = np.random.default_rng(5)
+    d = rng.uniform(-2.0, 2.0, (50, 2))
+    z = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
+    guarded = np.where((z > 0.0)[:, None], d / np.where(z > 0.0, z, 1.0)[:, None], 0.0)
+    assert _same(unit_normals(d, z), guarded)
+    d[3], z[3] = 0.0, 0.0  # an aircraft at a centre: that row is 0, the others unchanged
+    got = unit_normals(d, z)
+    assert np.array_equal(got[3], [0.0, 0.0]) and _same(
+        np.delete(got, 3, 0), np.delete(guarded, 3, 0)
+    )
