@@ -552,8 +552,11 @@ class GuidanceLaw:
         d_lim = radius + prm.m_s_m
         r_av = d_lim + prm.m_a_m
         ci = _nz(ctrl)
-        sub = near_pairs(q[ci], centre, prm.dr_max_m, checked=True)
-        pairs = Pairs(ci[sub.i], sub.o, sub.d, sub.z)
+        if all_ctrl:  # ci = 0..n-1: q[ci] is q and ci[sub.i] is sub.i
+            pairs = near_pairs(q, centre, prm.dr_max_m, checked=True)
+        else:
+            sub = near_pairs(q[ci], centre, prm.dr_max_m, checked=True)
+            pairs = Pairs(ci[sub.i], sub.o, sub.d, sub.z)
         ltm = light_transmission(
             q, psi, pairs, centre, d_lim, prm.delta, prm.dr_max_m, prm.ltm_normalize
         )
