@@ -106,9 +106,12 @@ def windowed_stuck(h: StallHistory, lambda_w_m: float) -> BoolArray:
     n = h.count.shape[0]
     if h.pos < 0:
         return np.zeros(n, dtype=bool)
+    full = h.count >= 2 * w
+    if not np.count_nonzero(full):  # nobody has 2 T_w of history yet
+        return full
     diff = (2.0 * h.sum_recent - h.sum_all) / w  # mean(recent) - mean(older)
     moved = np.sqrt(diff[:, 0] ** 2 + diff[:, 1] ** 2)
-    return np.asarray((h.count >= 2 * w) & (moved < lambda_w_m), dtype=bool)
+    return np.asarray(full & (moved < lambda_w_m), dtype=bool)
 
 
 def literal_stuck(h: StallHistory, persist_ticks: int) -> BoolArray:

@@ -119,5 +119,7 @@ def bump(z: FloatArray, d_lim: FloatArray | float, rho: float) -> FloatArray:
 def bump_s(s: FloatArray, rho: float) -> FloatArray:
     """Eqs 32-33 as `bump`, given s = z - d_lim already (s_r = s / rho)."""
     sr = s / rho
+    if not np.count_nonzero((sr >= 0.5) & (sr <= 1.0)):  # no pair on the cosine: skip it
+        return np.where(sr < 0.5, 1.0, 0.0)
     mid = 0.5 * (1.0 + np.cos(math.pi * (sr - 0.5) / 0.5))
     return np.where(sr < 0.5, 1.0, np.where(sr <= 1.0, mid, 0.0))

@@ -328,3 +328,18 @@ def test_unit_normals_fast_case_equals_the_guarded_formula() -> None:
     assert np.array_equal(got[3], [0.0, 0.0]) and _same(
         np.delete(got, 3, 0), np.delete(guarded, 3, 0)
     )
+
+
+def test_bump_without_pairs_on_the_cosine_equals_the_full_formula() -> None:
+    from guidance.core.potential_fields import bump
+
+    def full(z: np.ndarray, d_lim: float, rho: float) -> np.ndarray:
+        sr = (z - d_lim) / rho
+        mid = 0.5 * (1.0 + np.cos(math.pi * (sr - 0.5) / 0.5))
+        return np.where(sr < 0.5, 1.0, np.where(sr <= 1.0, mid, 0.0))
+
+    rng = np.random.default_rng(9)
+    for lo, hi in ((0.0, 1.1), (0.0, 1.3), (1.5, 4.0), (0.0, 4.0)):  # below, above, both sides
+        z = rng.uniform(lo, hi, 40)
+        for arr in (z, z[(z - 0.8) / 0.6 < 0.5], z[(z - 0.8) / 0.6 > 1.0]):
+            assert _same(bump(arr, 0.8, 0.6), full(arr, 0.8, 0.6))
