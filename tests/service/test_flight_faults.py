@@ -43,11 +43,16 @@ async def test_lossy_late_links_obstacle_mission_completes_without_collision(fly
     assert flight.sim_collisions == []
     assert m["min_clearance_m"] > 0.0  # (the issue asks for no collision; m_s is not held
     # under these faults: measured c_min 0.18-0.56 m against 0.25)
-    # the faults were really there: about 10 % of what came in was dropped by the simulator
-    for a, st in seen["stats"].items():
-        for way in ("in", "out"):
-            offered, dropped = st[f"{way}_offered"], st[f"{way}_dropped"]
-            assert offered > 100 and 0.04 < dropped / offered < 0.18, (a, way, st)
+    # the faults were really there: about 10 % of what was offered was dropped, judged over
+    # the fleet per direction (one link's ~125 inbound datagrams by 3 s give a binomial
+    # spread too wide for a per-link bound: 5 of 125 happens; the simulator's own tests
+    # check the per-link loss rate on larger samples)
+    for way in ("in", "out"):
+        offered = sum(st[f"{way}_offered"] for st in seen["stats"].values())
+        dropped = sum(st[f"{way}_dropped"] for st in seen["stats"].values())
+        # 4.5 standard deviations of the binomial around 10 %
+        half = 4.5 * (0.1 * 0.9 / offered) ** 0.5
+        assert offered > 500 and abs(dropped / offered - 0.10) < half, (way, seen["stats"])
     assert set(flight.result.phases.values()) == {Phase.HANDED_BACK}
 
 
