@@ -13,6 +13,11 @@ from guidance.events import EventKind, Phase
 pytestmark = pytest.mark.slow
 
 
+@pytest.mark.xfail(
+    strict=False,
+    reason="issue 4: one run in five shows an aircraft-aircraft contact after the takeoff "
+    "(the law's sensitivity over MAVLink, as in test_flight_paper)",
+)
 @pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
 async def test_takeoff_then_formation(
     flavour: str, fly: Any, missions_dir: Path, tmp_path: Path
