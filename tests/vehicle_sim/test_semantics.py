@@ -40,23 +40,27 @@ async def stream_setpoints(
 
 
 async def test_px4_offboard_needs_a_setpoint_stream_then_turns_toward_the_point() -> None:
-    async with sim_and_gcs("px4", speed=10.0) as (sim, gcs):
+    # speed 2, not 10: the "shorter than 1 s" stream must stay shorter than 1 s of simulated
+    # time across the command's round trip; at 10x a 50 ms stall of the test's loop was enough
+    # to make it 1 s old and the simulator then (rightly) accepted OFFBOARD
+    speed = 2.0
+    async with sim_and_gcs("px4", speed=speed) as (sim, gcs):
         assert (
             await gcs.command_long(c.MAV_CMD_DO_SET_MODE, 1, 6, 0)
             == MAV_RESULT_TEMPORARILY_REJECTED
         )
         # a stream shorter than PX4's 1 s is not yet a valid offboard signal
-        await stream_setpoints(gcs, 0.5, 10.0, 0.0, 0.0)
+        await stream_setpoints(gcs, 0.5, speed, 0.0, 0.0)
         assert (
             await gcs.command_long(c.MAV_CMD_DO_SET_MODE, 1, 6, 0)
             == MAV_RESULT_TEMPORARILY_REJECTED
         )
         # the aircraft starts at (0, 0) heading north; the setpoint is due east (north=0, east=30)
-        await stream_setpoints(gcs, 1.0, 10.0, 0.0, 30.0)
+        await stream_setpoints(gcs, 1.0, speed, 0.0, 30.0)
         assert await gcs.command_long(c.MAV_CMD_DO_SET_MODE, 1, 6, 0) == MAV_RESULT_ACCEPTED
         hb = await gcs.wait("HEARTBEAT", pred=lambda m: (m.custom_mode >> 16) & 0xFF == 6)
         assert hb.custom_mode == 6 << 16
-        await stream_setpoints(gcs, 2.0, 10.0, 0.0, 30.0)
+        await stream_setpoints(gcs, 2.0, speed, 0.0, 30.0)
         tr = sim.truth()
         assert abs(tr.heading_deg[0] - 90.0) < 10.0  # now flying east, toward the point
         assert tr.modes[0] == "OFFBOARD"
