@@ -67,37 +67,6 @@ CASES = {
     "S6": ("paper-fig13-multi-obstacle.yaml", {"arrive_by": 15.0, "c_min": M_S, "s_min": D_COLL}),
 }
 
-# What the offline run of the same mission achieves sets the bar where it misses the spec's
-# figure (the core is tuned elsewhere; this tests the flight over MAVLink, not the law):
-# online must then be within these margins of offline. Arrival: the last aircraft often
-# circles its slot once before entering r_goal (offline too, e.g. S1's uav4), and the wire's
-# timing shifts that by seconds.
-MARGIN = {"arrive_by": 4.0, "e_f": 0.1, "e_f_8s": 0.5, "c_min": 0.1, "s_min": 0.1}
-
-
-def relative_to_offline(mission: str, spec: dict[str, float]) -> dict[str, float]:
-    from guidance.metrics import compute_metrics
-    from guidance.mission import load_mission
-    from guidance.simulate import simulate
-
-    sc = load_mission(MISSIONS_DIR / mission).to_scenario()
-    m = compute_metrics(sc, simulate(sc))
-    off = {
-        "arrive_by": max((t if t is not None else np.inf) for t in m["arrival_s"].values()),
-        "c_min": m["min_clearance_m"] if m["min_clearance_m"] is not None else np.inf,
-        "s_min": m["min_separation_m"],
-        "e_f": m["formation_error_m"]["max_from_5s_to_first_arrival"],
-        "e_f_8s": m["formation_error_m"]["at_8s"],
-    }
-    out = {}
-    for k, v in spec.items():
-        if k in ("c_min", "s_min"):  # at least
-            out[k] = min(v, off[k] - MARGIN[k])
-        else:  # at most
-            out[k] = max(v, off[k] + MARGIN[k]) if off[k] is not None else v
-    return out
-
-
 # Known defect (issue 4, open): over MAVLink the law's route choices are sensitive to
 # centimetre-level and timing differences in what it sees (telemetry resolution ~1 cm, one
 # telemetry period of age, the event loop's jitter at 3x), so these flights pass in some runs
@@ -138,7 +107,7 @@ PARAMS = [
 @pytest.mark.parametrize(("sid", "flavour"), PARAMS)
 async def test_paper_mission_meets_offline_acceptance(sid: str, flavour: str, fly: Any) -> None:
     mission, spec = CASES[sid]
-    acc = relative_to_offline(mission, spec)
+    acc = spec  # the spec's section 6 figures themselves, no allowance for the offline run
     flight = await fly(mission, flavour)
     m = flight.metrics
     assert m is not None
