@@ -87,16 +87,46 @@ class _ContactGate:
         return bool((sx * sx + sy * sy < self.s2_max).any())
 
 
+def dead_reckon(
+    q: np.ndarray, psi: np.ndarray, v: np.ndarray, rate: np.ndarray, age_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """q, psi predicted age_s ahead along the arc of constant course rate (the service's way)."""
+    dchi = rate * age_s
+    small = np.abs(dchi) < 1e-6
+    safe = np.where(small, 1.0, rate)
+    c, s = np.cos(psi), np.sin(psi)
+    dx = np.where(small, v * c * age_s, v / safe * (np.sin(psi + dchi) - s))
+    dy = np.where(small, v * s * age_s, -v / safe * (np.cos(psi + dchi) - c))
+    return q + np.stack((dx, dy), axis=1), np.angle(np.exp(1j * (psi + dchi)))
+
+
 def simulate(
     scenario: Scenario,
     *,
     seed: int = 0,
     position_noise_m: float = 0.0,
+    heading_noise_rad: float = 0.0,
+    obs_delay_ticks: int = 0,
     progress: Callable[[float], None] | None = None,
 ) -> Trajectory:
-    """Fly `scenario` in fast time; position_noise_m adds seeded noise to what the law sees."""
+    """Fly `scenario` in fast time, optionally with what the law sees degraded as on the wire.
+
+    The observation model mimics the MAVLink service (robustness checks; all off by default):
+    position_noise_m adds seeded Gaussian noise to every observed position (the wire carries
+    lat/lon in 1e-7 deg, about 1 cm), heading_noise_rad to every observed heading (course over
+    ground from cm/s velocities), and obs_delay_ticks hands the law the state of that many
+    control ticks ago predicted to now along its arc, with the course rate of the tick before
+    it (the service's dead reckoning of a sample's age, guidance/service.py _fleet_arrays):
+    the law then sees the prediction's error, which is largest when a turn starts or ends.
+    The truth is what the trajectory records and the contacts are judged on. With every option
+    0 the run is the plain one bit for bit; the same options and seed give the same run.
+    """
     if not (np.isfinite(position_noise_m) and position_noise_m >= 0.0):
         raise ValueError(f"position_noise_m must be >= 0, got {position_noise_m!r}")
+    if not (np.isfinite(heading_noise_rad) and heading_noise_rad >= 0.0):
+        raise ValueError(f"heading_noise_rad must be >= 0, got {heading_noise_rad!r}")
+    if not (isinstance(obs_delay_ticks, int) and obs_delay_ticks >= 0):
+        raise ValueError(f"obs_delay_ticks must be an int >= 0, got {obs_delay_ticks!r}")
     rng = np.random.default_rng(seed)
     af = airframe_limits(scenario)
     law = make_law(scenario, af)
@@ -123,13 +153,28 @@ def simulate(
     touching_a: set[tuple[int, int]] = set()
     fw = scenario.plant == Plant.FW
     could_touch = _ContactGate(world, d_coll, 2.0 * af.v_max_m_s * control_dt + 1e-6, n)
+    # the last obs_delay_ticks + 2 true states (q, psi, v): the law sees the oldest but one,
+    # dead-reckoned to now with the course rate from the oldest
+    past: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     k = 0
     for k in range(ticks):
         t = k * control_dt
-        seen = plant.q
+        seen, seen_psi, seen_v = plant.q, plant.psi, plant.v
+        if obs_delay_ticks:
+            past.append((plant.q, plant.psi, plant.v))
+            del past[: -obs_delay_ticks - 2]
+            at = max(0, len(past) - 1 - obs_delay_ticks)
+            seen, seen_psi, seen_v = past[at]
+            rate = np.zeros(n)
+            if at >= 1:
+                rate = np.angle(np.exp(1j * (seen_psi - past[at - 1][1]))) / control_dt
+            age = (len(past) - 1 - at) * control_dt
+            seen, seen_psi = dead_reckon(seen, seen_psi, seen_v, rate, age)
         if position_noise_m > 0.0:
-            seen = plant.q + rng.normal(0.0, position_noise_m, size=plant.q.shape)
-        law_state, out = law.tick(law_state, seen, plant.psi, plant.v, scenario.obstacles, t)
+            seen = seen + rng.normal(0.0, position_noise_m, size=seen.shape)
+        if heading_noise_rad > 0.0:
+            seen_psi = np.angle(np.exp(1j * (seen_psi + rng.normal(0.0, heading_noise_rad, n))))
+        law_state, out = law.tick(law_state, seen, seen_psi, seen_v, scenario.obstacles, t)
         for ev in out.events:
             events.append(FlightEvent(t, ev.aircraft, ev.kind, ev.detail))
         flying = ~out.arrived
