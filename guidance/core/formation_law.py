@@ -276,6 +276,8 @@ class LawState:
     adjacency: FloatArray  # effective (re-formed) adjacency
     source_adjacency: FloatArray  # the formation's adjacency it was made from
     source_leader: int
+    # E4 pass side per ordered pair (i, j) while an encounter lasts: +1 / -1, 0 none
+    sep_side: IntArray  # (N, N)
 
 
 _D = TypeVar("_D")
@@ -432,6 +434,7 @@ class GuidanceLaw:
             adjacency=reform_adjacency(f.adjacency, active, f.leader),
             source_adjacency=f.adjacency,
             source_leader=f.leader,
+            sep_side=np.zeros((n, n), dtype=np.intp),
         )
 
     def _check_q(self, q: FloatArray) -> FloatArray:
@@ -591,6 +594,13 @@ class GuidanceLaw:
             history = esc.history_reset(history, exit_now)
         if self.plant == Plant.DI:
             stuck = esc.literal_stuck(history, self._persist)
+            if ltm_apf:
+                # robustness extension (ltm-apf): eq 11 compares one tick's displacement with
+                # lambda = 0.5 mm, so observation noise of ~1 cm (MAVLink's resolution) keeps
+                # it from ever firing (S2 with 2 cm of noise: the NR escape never started);
+                # the windowed-centroid detector (spec 1.6) averages T_w of samples and also
+                # flags the stall
+                stuck = stuck | esc.windowed_stuck(history, prm.lambda_w_m)
         else:
             stuck = esc.windowed_stuck(history, prm.lambda_w_m)
         stuck = stuck & ctrl & (mode == esc.MODE_NONE) & ~exit_now
@@ -743,6 +753,9 @@ class GuidanceLaw:
         # CPA range; outside its domain the eq 10 force and its damping are exactly 0
         reach_u = prm.d_lim_u_m + prm.rho1_m
         separating = np.zeros(n, dtype=bool)  # E4 acting or inside the eq 10 domain
+        sep_side = state.sep_side  # E4 sides: pairs no longer in range drop theirs (below)
+        if np.count_nonzero(sep_side):
+            sep_side = np.zeros((n, n), dtype=np.intp)
         ii, jj = _inter_pairs(q, act, max(reach_u, prm.sep_range_m) if sep_on else reach_u)
         if ii.size:
             keep = ctrl[ii]
@@ -755,10 +768,17 @@ class GuidanceLaw:
                 # gives way to the one hemmed in by obstacles
                 pf_i, pf_j = p_f[ii], p_f[jj]
                 share = np.where(ctrl[jj], (pf_i + 1e-3) / (pf_i + pf_j + 2e-3), 1.0)
-                acc = sep.separation_accel(
+                # robustness extension: a pass side per pair with hysteresis, between two
+                # aircraft under control (separation.separation_accel_sided), so cm of noise
+                # in the predicted miss cannot reverse the push from tick to tick. Not with a
+                # frozen aircraft: there only i moves, and its own turn is what carries the
+                # miss across (S1: uav4 turning into its slot by the frozen uav2)
+                latch = prm.sep_latch
+                acc, side_now = sep.separation_accel_sided(
                     duv,
                     p[ii] - p[jj],
                     share,
+                    state.sep_side[ii, jj] if latch else None,
                     prm.sep_d_m,
                     prm.sep_horizon_s,
                     prm.sep_t_floor_s,
@@ -767,7 +787,12 @@ class GuidanceLaw:
                     # the closing-speed margin is for the other's manoeuvres: none when
                     # the other is frozen (it does not turn)
                     np.where(ctrl[jj], prm.sep_tau_s, 0.0),
+                    prm.sep_deadband_m,
+                    ctrl[jj],  # sides between two aircraft under control only
                 )
+                if latch:
+                    sep_side = np.zeros((n, n), dtype=np.intp)
+                    sep_side[ii, jj] = side_now
                 u_beta[:, 0] += np.bincount(ii, weights=acc[:, 0], minlength=n)
                 u_beta[:, 1] += np.bincount(ii, weights=acc[:, 1], minlength=n)
                 busy = (acc[:, 0] != 0.0) | (acc[:, 1] != 0.0) | (duv_z_le(duv, reach_u) & ctrl[jj])
@@ -870,6 +895,7 @@ class GuidanceLaw:
             adjacency=adjacency,
             source_adjacency=f.adjacency,
             source_leader=f.leader,
+            sep_side=sep_side,
         )
         diag = _build(
             Diagnostics,

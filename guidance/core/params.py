@@ -123,6 +123,13 @@ class LawParams:
     sep_t_floor_s: float = 0.25  # lower bound on the time to CPA in the acceleration
     sep_a_max_m_s2: float = 40.0  # cap of one pair's E4 acceleration
     sep_tau_s: float = 0.1  # the wanted miss grows by this times the closing speed
+    # E4 pass-side decision with hysteresis between two aircraft under control (robustness
+    # extension, separation.separation_accel_sided): the side a pair passes on changes only
+    # on a lateral miss of sep_deadband_m the other way, and a new encounter inside it turns
+    # right; a few times the noise of the predicted miss over MAVLink (~1 cm positions,
+    # ~1 deg headings: a few cm). False: the plain m/|m| push.
+    sep_latch: bool = True
+    sep_deadband_m: float = 0.1
     # E5 (extension, ltm-apf FW only): pure pursuit of the slot within this distance once the
     # reference has stopped (D22 capture); 0 disables (formation_law, FW kinematics)
     capture_r_m: float = 1.5
@@ -158,6 +165,10 @@ class LawParams:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"LawParams.{name} must be finite and > 0, got {value!r}")
+        if not (math.isfinite(self.sep_deadband_m) and self.sep_deadband_m >= 0.0):
+            raise ValueError(
+                f"LawParams.sep_deadband_m must be finite and >= 0, got {self.sep_deadband_m!r}"
+            )
         if not (math.isfinite(self.sep_tau_s) and self.sep_tau_s >= 0.0):
             raise ValueError(f"LawParams.sep_tau_s must be finite and >= 0, got {self.sep_tau_s!r}")
         if not (math.isfinite(self.capture_r_m) and self.capture_r_m >= 0.0):

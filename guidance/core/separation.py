@@ -31,6 +31,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+BoolArray = NDArray[np.bool_]
 
 _TINY = 1e-12
 
@@ -65,6 +67,47 @@ def separation_accel(
     moves the relative position at CPA by the missing distance in the time left; nothing is
     asked of a pair that is separating (no CPA ahead) or whose predicted miss is >= d_want.
     """
+    return separation_accel_sided(
+        dq, dv, share, None, d_sep_m, horizon_s, t_floor_s, gain, a_max_m_s2, tau_s
+    )[0]
+
+
+def separation_accel_sided(
+    dq: FloatArray,
+    dv: FloatArray,
+    share: FloatArray,
+    side: IntArray | None,
+    d_sep_m: float,
+    horizon_s: float,
+    t_floor_s: float,
+    gain: float,
+    a_max_m_s2: float,
+    tau_s: FloatArray | float = 0.0,
+    deadband_m: float = 0.0,
+    sided: BoolArray | None = None,
+) -> tuple[FloatArray, IntArray]:
+    """`separation_accel` with a pass-side latch per pair; returns (acceleration, side).
+
+    Robustness extension of E4 (departure from the plain m/|m| push): m/|m| reverses when
+    the predicted miss m passes through zero, and over MAVLink (positions to ~1 cm, headings
+    from cm/s velocities) a predicted miss of 1-4 cm changed sign from one tick to the next
+    (S4: uav4 behind uav2 in the gap, pushed left and right in turn, ended round the far side
+    of an obstacle). So each pair's passing side is a decision with hysteresis:
+    - side[k] = +1: the pair passes with m to the left of dv (cross(dv, m) > 0), -1: right,
+      0: no decision yet (a new encounter). cross(dv, m) is the same for (i, j) and (j, i),
+      so the two aircraft of a pair agree on it;
+    - a new encounter takes the side m lies on when the lateral miss cross(dv, m)/|dv| is at
+      least deadband_m; inside the deadband it is a head-on for this purpose and turns right
+      (side -1, the dead head-on rule of the module doc): a choice the noise cannot make;
+    - a decided side changes only when the lateral miss lies at least deadband_m on the
+      other side (a real change of geometry, not noise);
+    - the push is m/|m| when m lies on the decided side, otherwise the unit normal of dv on
+      that side;
+    - the side returned is 0 for pairs that are not closing (the encounter is over); the
+      caller keeps the rest for the next tick.
+    With side None every pair is pushed along m/|m| (dead head-on: right), as before; with
+    `sided` given, only the pairs it marks take a side, the rest are pushed as before.
+    """
     if not (d_sep_m > 0.0 and horizon_s > 0.0 and t_floor_s > 0.0):
         raise ValueError(
             f"separation_accel: need d_sep, horizon, t_floor > 0, got {d_sep_m}, "
@@ -85,8 +128,14 @@ def separation_accel(
     d_want = d_sep_m + tau_s * speed
     on = (closing > 0.0) & (d2 < d_want * d_want)
     out: FloatArray = np.zeros_like(dq, dtype=np.float64)
+    side_out: IntArray = np.zeros(dq.shape[0], dtype=np.intp)
+    if side is not None:
+        # the encounter goes on while the pair closes: its side is kept even while E4 asks
+        # nothing (a miss hovering about d_want must not re-decide it)
+        keep = closing > 0.0 if sided is None else (closing > 0.0) & sided
+        side_out = np.where(keep, side, 0).astype(np.intp)
     if not on.any():
-        return out
+        return out, side_out
     k = np.nonzero(on)[0]
     d = np.sqrt(d2[k])
     want = d_want[k] if np.ndim(d_want) else np.full(k.size, float(d_want))
@@ -98,8 +147,21 @@ def separation_accel(
     safe_d = np.where(head_on, 1.0, d)
     nx = np.where(head_on, dvy[k] / sp, mx[k] / safe_d)
     ny = np.where(head_on, -dvx[k] / sp, my[k] / safe_d)
+    if side is not None:
+        cross = dvx[k] * my[k] - dvy[k] * mx[k]  # |dv| times the signed lateral miss
+        band = deadband_m * sp
+        sd = side_out[k]
+        sd = np.where(sd == 0, np.where(cross >= band, 1, -1), sd)  # new: left only if clear
+        sd = np.where(np.abs(cross) >= band, np.where(cross > 0.0, 1, -1), sd)  # clear evidence
+        use = np.ones(k.size, dtype=bool) if sided is None else sided[k]
+        side_out[k] = np.where(use, sd, 0)
+        agree = (cross * sd > 0.0) & (d > 1e-6)
+        safe_d = np.where(agree, d, 1.0)
+        # otherwise the unit normal of dv on the decided side: left (-dvy, dvx) for +1
+        nx = np.where(use, np.where(agree, mx[k] / safe_d, -sd * dvy[k] / sp), nx)
+        ny = np.where(use, np.where(agree, my[k] / safe_d, sd * dvx[k] / sp), ny)
     t_eff = np.maximum(t_star[k], t_floor_s)
     mag = np.minimum(gain * share[k] * 2.0 * (want - d) / (t_eff * t_eff), a_max_m_s2)
     out[k, 0] = mag * nx
     out[k, 1] = mag * ny
-    return out
+    return out, side_out
