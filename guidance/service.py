@@ -482,15 +482,17 @@ class FormationService:
                 sl.rtt_s = rtt if sl.rtt_s == 0.0 else 0.8 * sl.rtt_s + 0.2 * rtt
             await asyncio.sleep(0.25)
 
+    # A helper task told to end gets this long (wall) to do so; the flight's end never waits
+    # on one longer (the exit after SIGTERM is bounded even if a task misbehaves).
+    TASK_END_WAIT_S = 1.0
+
     async def _fly(self) -> FlightResult:
         loop_task = asyncio.create_task(self._control_loop(), name="control-loop")
         sync_task = asyncio.create_task(self._timesync_loop(), name="timesync")
         try:
             return await self._fly_inner(loop_task)
         finally:
-            sync_task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await sync_task
+            await _end_task(sync_task, self.TASK_END_WAIT_S)
 
     async def _fly_inner(self, loop_task: asyncio.Task[str]) -> FlightResult:
         reason = "stopped"
@@ -512,9 +514,7 @@ class FormationService:
                 reason = loop_task.result()
             else:
                 reason = self._stop_reason
-                loop_task.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
-                    await loop_task
+                await _end_task(loop_task, self.TASK_END_WAIT_S)
         except BaseException as exc:
             if not isinstance(
                 exc, (asyncio.CancelledError, KeyboardInterrupt, LinkError, ServiceError)
@@ -1329,7 +1329,10 @@ class FormationService:
             for s in self.slots:
                 if s.phase is Phase.PAUSED:
                     self._set_phase(s, Phase.ENTERING)
-                    self._spawn(self._rejoin(s), f"resume-{s.cfg.id}")
+                    # the slot's task: the hand-back cancels it (a re-entry still under way
+                    # must not switch an aircraft back to the guided interface after it)
+                    s.task = asyncio.create_task(self._rejoin(s), name=f"resume-{s.cfg.id}")
+                    s.task.add_done_callback(_log_task_error)
             return True, "resuming formation flight"
         if cmd.kind == "abort":
             self.request_stop("aborted")
@@ -1403,8 +1406,11 @@ class FormationService:
             if s.phase is Phase.ARRIVED and loitering:
                 ok = False
                 if s.final_task is not None:
-                    with contextlib.suppress(asyncio.CancelledError):
-                        ok = await s.final_task
+                    # asyncio.wait: a cancelled final_task is "not confirmed", while a cancel
+                    # of this hand-back itself (its bound ran out) still ends it
+                    await asyncio.wait({s.final_task})
+                    t = s.final_task
+                    ok = not t.cancelled() and t.exception() is None and bool(t.result())
                 if not ok:
                     sc = self.slot_loiter_centres()
                     ok = await self._final_action_ok(s, sc[s.index] if sc is not None else None)
@@ -1422,11 +1428,23 @@ class FormationService:
         for s in self.slots:
             if s.task is not None and not s.task.done():
                 s.task.cancel()
-        coro = asyncio.gather(*(one(s) for s in todo))
-        if shielded:
-            await asyncio.shield(coro)
-        else:
-            await coro
+        if not todo:
+            return
+        tasks = {asyncio.create_task(one(s), name=f"hand-back-{s.cfg.id}"): s for s in todo}
+        # Bounded: each aircraft's final action is one acknowledged command (retried), after
+        # at most one such command already under way; an aircraft that has not confirmed by
+        # then is given up on (LOST) rather than holding up the others' records and the exit
+        scale = self.config.time_scale or 1.0
+        attempt_s = (1 + self.config.command_retries) * self.config.command_timeout_s / scale
+        bound = 2.0 * attempt_s + self.TASK_END_WAIT_S
+        waiting = asyncio.wait(tasks, timeout=bound)
+        _, pending = await (asyncio.shield(waiting) if shielded else waiting)
+        for t in pending:
+            t.cancel()
+            s = tasks[t]
+            log.error("%s: final action not confirmed within %.1f s: given up", s.cfg.id, bound)
+            if s.phase is not Phase.LOST:
+                self._set_phase(s, Phase.LOST)
 
     def _finish(self, reason: str) -> FlightResult:
         self._emit(EventKind.MISSION_END, None, reason)
@@ -1437,6 +1455,24 @@ class FormationService:
             reason, self.t_s, {s.cfg.id: s.phase for s in self.slots}, self.stats, traj
         )
         return result
+
+
+async def _end_task(task: asyncio.Task[Any], wait_s: float) -> None:
+    """Cancel `task` and give it `wait_s` (wall) to end; never waits longer.
+
+    Bounded on purpose: a task that does not end when cancelled (Python 3.11's
+    asyncio.wait_for swallows a cancellation that races its result: the TIMESYNC loop once
+    ran on after its cancel and `guidance fly` never exited after SIGTERM, issue 4) must not
+    keep the flight from handing back and ending."""
+    if task.done():
+        if not task.cancelled() and task.exception() is not None:
+            log.debug("%s ended with %r", task.get_name(), task.exception())
+        return
+    task.cancel()
+    done, _ = await asyncio.wait({task}, timeout=wait_s)
+    if not done:
+        log.error("%s did not end %.1f s after its cancel: left behind", task.get_name(), wait_s)
+        task.cancel()  # once more (asyncio.run cancels it again at exit)
 
 
 def _log_task_error(task: asyncio.Task[Any]) -> None:

@@ -195,7 +195,8 @@ class MqttBridge:
         self._stopping = True
         self._wake.set()
         with contextlib.suppress(asyncio.TimeoutError, asyncio.CancelledError):
-            await asyncio.wait_for(asyncio.shield(self._runner), timeout_s)
+            async with asyncio.timeout(timeout_s):  # (see `_publish` on wait_for)
+                await asyncio.shield(self._runner)
         await self._cancel_runner()
 
     def stats(self) -> BridgeStats:
@@ -295,7 +296,8 @@ class MqttBridge:
                 continue
             with contextlib.suppress(asyncio.TimeoutError):
                 # a stop() wakes us; nothing else shortens the back-off
-                await asyncio.wait_for(self._sleep_unless_stopping(), backoff)
+                async with asyncio.timeout(backoff):
+                    await self._sleep_unless_stopping()
             backoff = min(backoff * 2.0, self.config.backoff_max_s)
 
     async def _sleep_unless_stopping(self) -> None:
@@ -352,8 +354,12 @@ class MqttBridge:
                 timeout = next_state - now
             else:
                 self._want_state = True  # on_state wakes us when a snapshot arrives
+            # asyncio.timeout, not wait_for: Python 3.11's wait_for swallows a cancellation
+            # that comes in the loop iteration in which the event was set (on_state sets it
+            # at every tick), and a writer that ran on after its cancel hung the bridge
             with contextlib.suppress(asyncio.TimeoutError):
-                await asyncio.wait_for(self._wake.wait(), timeout)
+                async with asyncio.timeout(timeout):
+                    await self._wake.wait()
 
     async def _send_state(self, client: aiomqtt.Client) -> None:
         snap = self._snapshot

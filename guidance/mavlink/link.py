@@ -385,7 +385,8 @@ class MavlinkLink:
         entry = (system_id, msg_type, predicate or (lambda _m: True), fut)
         self._waiters.append(entry)
         try:
-            return await asyncio.wait_for(fut, timeout_s)
+            async with asyncio.timeout(timeout_s):  # not wait_for: see `_next_ack`
+                return await fut
         except TimeoutError:
             who = "any system" if system_id is None else f"system {system_id}"
             raise LinkTimeout(self.url.display, timeout_s, f"{msg_type} from {who}") from None
@@ -478,7 +479,8 @@ class MavlinkLink:
         self._timesync[system_id] = entry
         try:
             self.send(mavlink2.MAVLink_timesync_message(0, ts1), system_id)
-            return await asyncio.wait_for(fut, timeout_s)
+            async with asyncio.timeout(timeout_s):  # not wait_for: see `_next_ack`
+                return await fut
         except TimeoutError:
             raise LinkTimeout(
                 self.url.display, timeout_s, f"TIMESYNC answer from system {system_id}"
@@ -606,7 +608,12 @@ class MavlinkLink:
 
     async def _next_ack(self, q: asyncio.Queue[Message | None], timeout_s: float) -> Message:
         while True:
-            ack = await asyncio.wait_for(q.get(), timeout_s)
+            # asyncio.timeout, not wait_for: Python 3.11's wait_for returns the result and
+            # swallows a cancellation that arrives in the loop iteration in which the result
+            # came (a task cancelled as its answer arrived ran on: `guidance fly` hung after
+            # SIGTERM waiting for its TIMESYNC loop to end, issue 4)
+            async with asyncio.timeout(timeout_s):
+                ack = await q.get()
             if ack is None:
                 raise NotConnected(self.url.display, "the link was closed")
             # an ACK addressed to another GCS on a shared endpoint is not ours

@@ -361,8 +361,10 @@ class DatagramTransport(MavTransport):
             if self._protocol is not None:
                 # the socket is released when the loop runs connection_lost; wait for it
                 # so that the port can be bound again right away
+                # (asyncio.timeout, not 3.11's wait_for, which can swallow a cancellation)
                 with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(asyncio.shield(self._protocol.lost), 1.0)
+                    async with asyncio.timeout(1.0):
+                        await asyncio.shield(self._protocol.lost)
 
     @property
     def local_address(self) -> tuple[str, int] | None:
@@ -440,7 +442,8 @@ class StreamTransport(MavTransport):
             self._server.close()
             # some loops wait here for every accepted connection; never hang a shutdown
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._server.wait_closed(), 1.0)
+                async with asyncio.timeout(1.0):
+                    await self._server.wait_closed()
 
     @property
     def local_address(self) -> tuple[str, int] | None:

@@ -450,7 +450,8 @@ class VehicleProxy:
     async def wait_heartbeat(self, timeout_s: float) -> Heartbeat:
         """The first autopilot HEARTBEAT; LinkTimeout naming the URL and system otherwise."""
         try:
-            await asyncio.wait_for(self._hb_event.wait(), timeout_s)
+            async with asyncio.timeout(timeout_s):  # not wait_for (3.11 cancel race)
+                await self._hb_event.wait()
         except TimeoutError:
             raise LinkTimeout(
                 self.url, timeout_s, f"autopilot heartbeat from system {self.system_id}"
@@ -461,7 +462,8 @@ class VehicleProxy:
     async def wait_position(self, timeout_s: float) -> VehicleState:
         """The first valid position sample."""
         try:
-            await asyncio.wait_for(self._state_event.wait(), timeout_s)
+            async with asyncio.timeout(timeout_s):  # not wait_for (3.11 cancel race)
+                await self._state_event.wait()
         except TimeoutError:
             raise LinkTimeout(
                 self.url, timeout_s, f"GLOBAL_POSITION_INT from system {self.system_id}"
@@ -481,7 +483,8 @@ class VehicleProxy:
                 )
             self._mode_event.clear()
             try:
-                await asyncio.wait_for(self._mode_event.wait(), remaining)
+                async with asyncio.timeout(remaining):  # not wait_for (3.11 cancel race)
+                    await self._mode_event.wait()
             except TimeoutError:
                 continue
 

@@ -459,3 +459,73 @@ def test_runs_on_uvloop(peer_class: Any) -> None:
     with asyncio.Runner(loop_factory=uvloop.new_event_loop) as runner:
         assert type(runner.get_loop()).__module__.startswith("uvloop")
         assert runner.run(scenario()) == (0, 2)
+
+
+# ---- cancellation racing an answer (issue 4: `guidance fly` hung after SIGTERM) ----------
+# Python 3.11's asyncio.wait_for returns the result, and swallows the cancellation, when the
+# awaited future completes in the same loop iteration as the cancel. A task cancelled just as
+# its answer arrived then ran on: the service's TIMESYNC loop kept looping after its cancel
+# and `guidance fly` waited for it forever. Each test below cancels the waiting task from
+# the link's own receive callback, right after the answer was delivered (the exact race).
+
+
+def cancel_on(link: MavlinkLink, sysid: int, msg_type: str, task: list[asyncio.Task[Any]]) -> None:
+    def handler(m: Any) -> None:
+        if m.get_type() == msg_type and task and not task[0].done():
+            task[0].cancel()
+
+    link.add_handler(sysid, handler)
+
+
+async def test_timesync_measurement_cancelled_as_its_answer_arrives_is_cancelled(
+    make_peer: Any,
+) -> None:
+    link = await udpin_link(heartbeat_hz=0)
+    p = make_peer(1)
+    await p.udp_to(link.local_address[1])
+    p.heartbeat()
+    await link.wait_for_system(1, timeout_s=2)
+    p.answer_timesync = lambda m: time.monotonic_ns()
+    task: list[asyncio.Task[Any]] = []
+    cancel_on(link, 1, "TIMESYNC", task)
+    task.append(asyncio.create_task(link.measure_timesync(1, timeout_s=2.0)))
+    with pytest.raises(asyncio.CancelledError):
+        await task[0]
+    await link.close()
+
+
+async def test_command_cancelled_as_its_ack_arrives_is_cancelled(make_peer: Any) -> None:
+    link = await udpin_link(heartbeat_hz=0)
+    p = make_peer(1)
+    await p.udp_to(link.local_address[1])
+    p.heartbeat()
+    await link.wait_for_system(1, timeout_s=2)
+    p.policy = lambda m, i: 0  # ACCEPTED at once
+    task: list[asyncio.Task[Any]] = []
+    cancel_on(link, 1, "COMMAND_ACK", task)
+    task.append(
+        asyncio.create_task(
+            link.command_long(1, 1, mav2.MAV_CMD_DO_SET_MODE, (1, 4, 3), timeout_s=2.0)
+        )
+    )
+    with pytest.raises(asyncio.CancelledError):
+        await task[0]
+    await link.close()
+
+
+async def test_message_wait_cancelled_as_the_message_arrives_is_cancelled(
+    make_peer: Any,
+) -> None:
+    link = await udpin_link(heartbeat_hz=0)
+    p = make_peer(1)
+    await p.udp_to(link.local_address[1])
+    p.heartbeat()
+    await link.wait_for_system(1, timeout_s=2)
+    task: list[asyncio.Task[Any]] = []
+    cancel_on(link, 1, "PARAM_VALUE", task)
+    task.append(asyncio.create_task(link.wait_message(1, "PARAM_VALUE", 2.0)))
+    await asyncio.sleep(0.01)
+    p.send(mav2.MAVLink_param_value_message(b"NAV_LOITER_RAD", 2.0, 9, 1, 0))
+    with pytest.raises(asyncio.CancelledError):
+        await task[0]
+    await link.close()

@@ -204,3 +204,29 @@ async def test_autopilot_leaving_offboard_by_itself_is_let_go_and_the_rest_fly_o
     assert flight.service._arrived[[0, 2, 3, 4]].all()
     assert flight.metrics is not None and flight.metrics["collisions"] == 0
     assert flight.sim_collisions == []
+
+
+async def test_stop_with_an_aircraft_answering_nothing_ends_in_bounded_time(fly: Any) -> None:
+    """A stop (what SIGTERM asks for) while uav2's link is cut both ways: the others are
+    handed back at once, uav2's unacknowledged final action is given up after its retries
+    (phase lost), and `run` returns within that bound instead of waiting on it."""
+    loop = asyncio.get_running_loop()
+    record: dict[str, float] = {}
+
+    async def during(service: Any, sim: Any) -> None:
+        await wait_for(lambda: service.law is not None and service.t_s > 2.0)
+        sim.cut_link("uav2")
+        record["t_stop"] = loop.time()
+        service.request_stop("test stop")
+
+    flight = await fly("paper-fig7-formation.yaml", "px4", during=during)
+    elapsed = loop.time() - record["t_stop"]
+    cfg = flight.config
+    scale = cfg.time_scale or 1.0
+    attempts_s = (1 + cfg.command_retries) * cfg.command_timeout_s / scale  # 1.33 s here
+    assert flight.result.reason == "test stop"
+    assert elapsed < attempts_s + 2.0, elapsed  # (the simulator's stop included)
+    assert flight.result.phases["uav2"] is Phase.LOST
+    others = {k: v for k, v in flight.result.phases.items() if k != "uav2"}
+    assert set(others.values()) == {Phase.HANDED_BACK}, others
+    assert {m for a, m in flight.truth_modes.items() if a != "uav2"} == {"LOITER"}

@@ -39,12 +39,6 @@ def last_t(csv_path: Path) -> float:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=False,
-    raises=subprocess.TimeoutExpired,
-    reason="issue 4: in about one run in five `guidance fly` has not exited 30 s after SIGTERM "
-    "(the hand-back waits on something; not found yet)",
-)
 def test_sigterm_mid_flight_hands_every_aircraft_back_and_keeps_readable_logs(
     tmp_path: Path,
 ) -> None:
@@ -72,13 +66,20 @@ def test_sigterm_mid_flight_hands_every_aircraft_back_and_keeps_readable_logs(
             assert proc.poll() is None, proc.communicate()
             assert time.monotonic() < deadline, "the flight did not start"
             time.sleep(0.05)
+        t_signal = time.time()
         proc.send_signal(signal.SIGTERM)
+        # (issue 4: once in about five runs it never exited: the TIMESYNC task swallowed its
+        # cancel, Python 3.11's wait_for racing the answer, and the hand-back waited on it)
         stdout, stderr = proc.communicate(timeout=30.0)
+        exited_after = time.time() - t_signal
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.communicate()  # reap it and close its pipes
     assert proc.returncode == 1, (stdout, stderr)  # flown, but not to the target
+    # bounded: the hand-back is one acknowledged command per aircraft; the rest of the exit
+    # is writing the records and the two plots (seconds on a loaded machine)
+    assert exited_after < 20.0, exited_after
     assert "flight ended: signal SIGTERM" in stdout, stdout
     # ground truth (the simulator's own log): every aircraft ends flying by itself
     last: dict[str, dict[str, Any]] = {}
@@ -102,6 +103,9 @@ def test_sigterm_mid_flight_hands_every_aircraft_back_and_keeps_readable_logs(
             if m.get_type() == "COMMAND_LONG" and m.command == 176:  # DO_SET_MODE
                 last_cmd = m
         log.close()
+        # the hand-back command went out within seconds of the signal (tlog time: unix us)
+        assert last_cmd is not None
+        assert 0.0 <= last_cmd._timestamp - t_signal < 5.0, (k, last_cmd._timestamp - t_signal)
         assert types.get("HEARTBEAT", 0) > 2 and types.get("GLOBAL_POSITION_INT", 0) > 50
         assert types.get("SET_POSITION_TARGET_GLOBAL_INT", 0) > 20
         assert last_cmd is not None  # the hand-back command is in the log
