@@ -9,6 +9,11 @@ the start positions are clear of it too. The paper's five aircraft, FW plant, mo
 reference, 40 s, the spec's default gains. Success = every aircraft arrives, no collision.
 
     .venv/bin/python bench/bench_montecarlo.py [--fields 200] [--seed 0] [--no-write]
+        [--noise 0.02] [--heading-noise-deg 1.0]
+
+--noise / --heading-noise-deg fly every field with that observation noise (simulate()'s
+model of what MAVLink hands the law: Gaussian on each observed position / heading, seeded
+by the field index), to measure robustness rather than the noiseless law.
 """
 
 from __future__ import annotations
@@ -78,7 +83,13 @@ def main() -> int:
     ap.add_argument("--fields", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--noise", type=float, default=0.0, help="position noise, m (1 sigma)")
+    ap.add_argument("--heading-noise-deg", type=float, default=0.0, help="heading noise, deg")
     args = ap.parse_args()
+    noise = {
+        "position_noise_m": args.noise,
+        "heading_noise_rad": float(np.radians(args.heading_noise_deg)),
+    }
     base = load_mission(BASE).to_scenario()
     methods = (Method.LTM_APF, Method.APF)
     stats: dict[Method, dict[str, list[float]]] = {
@@ -92,7 +103,7 @@ def main() -> int:
         obstacles = random_field(base, rng)
         for method in methods:
             sc = replace(base, obstacles=obstacles, method=method)
-            traj = simulate(sc, seed=k)
+            traj = simulate(sc, seed=k, **noise)
             met = compute_metrics(sc, traj)
             s = stats[method]
             s["ok"].append(float(succeeded(met)))
@@ -136,7 +147,9 @@ def main() -> int:
                 f"\n## Monte Carlo, random obstacle fields, {dt.datetime.now():%Y-%m-%d %H:%M}\n\n"
                 f"Command: `{cmd}`; {args.fields} seeded fields (5-15 obstacles between start "
                 "and target, feasible by construction: see the script's docstring), 5 aircraft, "
-                f"FW plant, moving reference; {wall:.0f} s wall on {os.cpu_count()} CPUs, load "
+                f"FW plant, moving reference; observation noise {args.noise} m position, "
+                f"{args.heading_noise_deg} deg heading; {wall:.0f} s wall on "
+                f"{os.cpu_count()} CPUs, load "
                 f"average {load:.2f} at the end (other helpers' work shares the machine).\n\n"
                 "| method | success | collisions | median path length (per-field median "
                 "over aircraft) | mean arrived | worst clearance | failed fields |\n"

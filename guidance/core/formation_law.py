@@ -278,6 +278,8 @@ class LawState:
     source_leader: int
     # E4 pass side per ordered pair (i, j) while an encounter lasts: +1 / -1, 0 none
     sep_side: IntArray  # (N, N)
+    # E1 passage held per aircraft (kind, bound a, bound b; -1 none): robustness hysteresis
+    e1_pick: IntArray  # (N, 3)
 
 
 _D = TypeVar("_D")
@@ -345,6 +347,53 @@ def _cols3(a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
     out[:, 1] = b
     out[:, 2] = c
     return out
+
+
+def _hold_passage(
+    cand: avs.Candidates,
+    chosen: IntArray,
+    psi_ref: FloatArray,
+    side: IntArray,
+    going_on: BoolArray,
+    held: IntArray,
+    prm: LawParams,
+) -> tuple[IntArray, IntArray]:
+    """E1 robustness extension (departure from the spec): hysteresis on the chosen passage.
+
+    Situation 3 picks the best P_k each tick, and two passages on the latched side whose
+    P_k are within the tie tolerance swap with centimetres of position or a degree of
+    heading (S6: the leader's sub-goal alternated between row 1's left gap and the open
+    sector beyond obstacle 1, tick by tick, and it ended hugging that obstacle at 0.16 m).
+    An episode that goes on keeps the passage it flew last tick (the same gap bounds, or the
+    open sector on the same side) while that passage is still admissible, on the latched
+    side and its P_k is at least `e1_hold_ratio` of the best's; only a clearly better one
+    takes over. Returns the choice and the passage identity (kind, a, b) per aircraft.
+    """
+    n = chosen.shape[0]
+    ratio = float(prm.extra.get("e1_hold_ratio", 0.8))
+    pick = np.full((n, 3), -1, dtype=np.intp)
+    out = chosen.copy()
+    if cand.aircraft.size == 0:
+        return out, pick
+    rel = wrap(cand.direction - psi_ref[cand.aircraft])
+    cside = np.where(rel >= 0.0, 1, -1)
+    ident_b = np.where(cand.kind[:, None] == avs.KIND_GAP, cand.bounds, -1)
+    ident_b[:, 0] = np.where(cand.kind == avs.KIND_GAP, ident_b[:, 0], cside)
+    for i in _nz(going_on & (chosen >= 0) & (held[:, 0] >= 0)):
+        rows = _nz(
+            (cand.aircraft == i)
+            & cand.admissible
+            & (cand.kind == held[i, 0])
+            & (ident_b[:, 0] == held[i, 1])
+            & (ident_b[:, 1] == held[i, 2])
+            & ((side[i] == 0) | (cside == side[i]))
+        )
+        if rows.size and cand.p[rows[0]] >= ratio * cand.p[chosen[i]]:
+            out[i] = rows[0]
+    has = _nz(out >= 0)
+    pick[has, 0] = cand.kind[out[has]]
+    pick[has, 1:] = ident_b[out[has]]
+    return out, pick
 
 
 class GuidanceLaw:
@@ -435,6 +484,7 @@ class GuidanceLaw:
             source_adjacency=f.adjacency,
             source_leader=f.leader,
             sep_side=np.zeros((n, n), dtype=np.intp),
+            e1_pick=np.full((n, 3), -1, dtype=np.intp),
         )
 
     def _check_q(self, q: FloatArray) -> FloatArray:
@@ -634,6 +684,7 @@ class GuidanceLaw:
             episode = np.zeros(n, dtype=bool)
             side = np.zeros(n, dtype=np.intp)
             f_dis = np.ones(n)
+            e1_pick = state.e1_pick
         subgoal = np.full((n, 2), np.nan)
         gap_bounds = np.full((n, 2), -1, dtype=np.intp)
         any_gap = False  # gap_bounds still all -1 (no pair can be `through` a gap)
@@ -684,10 +735,14 @@ class GuidanceLaw:
             recent = (t - blocked_t) <= hold  # NaN (never blocked) compares False, quietly
             episode = ctrl & (blocked | recent | (mode == esc.MODE_LM))
             side = np.where(episode & state.episode, state.side, 0).astype(np.intp)
+            e1_pick = np.full((n, 3), -1, dtype=np.intp)
             if np.count_nonzero(episode):
                 psi_ref = np.arctan2(to_goal[:, 1], to_goal[:, 0])
                 chosen, chosen_side, cand = self._choose(
                     q, psi, psi_ref, episode, side, e_pairs, e_centre, e_dlim, e_rav
+                )
+                chosen, e1_pick = _hold_passage(
+                    cand, chosen, psi_ref, side, episode & state.episode, state.e1_pick, prm
                 )
                 has = chosen >= 0
                 if np.count_nonzero(has):
@@ -793,6 +848,24 @@ class GuidanceLaw:
                 if latch:
                     sep_side = np.zeros((n, n), dtype=np.intp)
                     sep_side[ii, jj] = side_now
+                cap_r = prm.capture_r_m
+                if gamma_stopped and cap_r > 0.0 and self.plant == Plant.FW:
+                    # robustness extension: within capture_r of its slot a fixed-wing pursues
+                    # the slot (E5) and turns at up to the full rate, so its path is the line
+                    # to the slot, not its heading; E4's straight-line CPA against a frozen
+                    # neighbour then swept across it during the turn, and with cm of noise
+                    # its push reversed and kept E5 off (S1: uav4 circling its slot 1.5 m from
+                    # the frozen uav2, arriving at 16-20 s). Judge that line instead: no push
+                    # while it clears the frozen aircraft by sep_d (eq 10 still guards)
+                    cap = (
+                        ~ctrl[jj]
+                        & (dist_goal[ii] < cap_r)
+                        & ((acc[:, 0] != 0.0) | (acc[:, 1] != 0.0))
+                    )
+                    if np.count_nonzero(cap):
+                        kc = _nz(cap)
+                        miss = avs.segment_point_distance(q[ii[kc]], goals[ii[kc]], q[jj[kc]])
+                        acc[kc[miss >= prm.sep_d_m]] = 0.0
                 u_beta[:, 0] += np.bincount(ii, weights=acc[:, 0], minlength=n)
                 u_beta[:, 1] += np.bincount(ii, weights=acc[:, 1], minlength=n)
                 busy = (acc[:, 0] != 0.0) | (acc[:, 1] != 0.0) | (duv_z_le(duv, reach_u) & ctrl[jj])
@@ -896,6 +969,7 @@ class GuidanceLaw:
             source_adjacency=f.adjacency,
             source_leader=f.leader,
             sep_side=sep_side,
+            e1_pick=e1_pick,
         )
         diag = _build(
             Diagnostics,

@@ -204,11 +204,15 @@ FIELD_109 = (
 )
 
 
-def field_clearance(keep_side: bool) -> float:
+def field_clearance(keep_side: bool, hold: bool = False) -> float:
     mission = Path(__file__).resolve().parents[2] / "missions" / "paper-fig8-obstacles.yaml"
     base = load_mission(mission).to_scenario()
     obstacles = Obstacles(np.array(FIELD_109[0]), np.array(FIELD_109[1]))
-    sc = replace(base, obstacles=obstacles, params=replace(base.params, e1_keep_side=keep_side))
+    # the passage hysteresis (formation_law._hold_passage) also avoids this flip: off here
+    # (a ratio no passage can meet) unless asked, so the side rule is tested by itself
+    extra = {} if hold else {"e1_hold_ratio": math.inf}
+    prm = replace(base.params, e1_keep_side=keep_side, extra=extra)
+    sc = replace(base, obstacles=obstacles, params=prm)
     m = compute_metrics(sc, simulate(sc))
     assert m["reached"]
     return float(m["min_clearance_m"])
@@ -218,3 +222,4 @@ def test_e1_keeps_its_side_when_the_flip_cannot_be_flown() -> None:
     kept = field_clearance(True)
     assert kept >= LawParams().m_s_m  # the limit safety distance holds [0.45]
     assert field_clearance(False) < kept  # and the side rule is what keeps it [0.05]
+    assert field_clearance(True, hold=True) >= LawParams().m_s_m  # the default law [0.64]
