@@ -193,6 +193,7 @@ def unreachable_by_turning(
     goal: FloatArray,
     limits: Limits,
     cos_sin: tuple[FloatArray, FloatArray] | None = None,
+    reach_m: float = 0.0,
 ) -> BoolArray:
     """D22 capture: the goal lies inside the minimum-radius turn circle on its own side.
 
@@ -200,7 +201,9 @@ def unreachable_by_turning(
     toward it and settles into a loiter around its slot just outside r_goal (seen in the
     Monte Carlo: orbits at 0.53-0.58 m with r_goal = R_min = 0.5 m). Flying straight until
     the goal leaves the circle, then turning in, is the Dubins way out.
-    `cos_sin` = (cos psi, sin psi) when the caller has them already.
+    `cos_sin` = (cos psi, sin psi) when the caller has them already. With reach_m > 0 the
+    goal counts as reached within reach_m, so it is out of reach only when the turn circle
+    passes farther than that from it (centre within r_turn - reach_m of the goal).
     """
     r_turn = v / turn_rate_limit(v, limits)
     c, s = (np.cos(psi), np.sin(psi)) if cos_sin is None else cos_sin
@@ -211,6 +214,9 @@ def unreachable_by_turning(
     # the same operations as q + sr (-s, c) column by column (bit for bit)
     ox = gx - (qx + sr * -s)
     oy = gy - (qy + sr * c)
+    if reach_m > 0.0:
+        inner = np.maximum(r_turn - reach_m, 0.0)
+        return np.asarray(ox * ox + oy * oy < (inner * (1.0 - 1e-9)) ** 2, dtype=bool)
     return np.asarray(ox * ox + oy * oy < (r_turn * (1.0 - 1e-9)) ** 2, dtype=bool)
 
 
@@ -906,7 +912,13 @@ class GuidanceLaw:
             lead_h = self.control_dt_s / self._heading_gain
             if gamma_stopped:
                 straight = ctrl & ~episode & ~repelled
-                straight &= unreachable_by_turning(q, psi, v_eff, goals, lim, (c, s))
+                # robustness extension (ltm-apf): arrival is entering the r_goal disc, so
+                # a slot is out of reach of a full turn only if that turn's circle passes
+                # more than r_goal from it; the bare test (the slot inside the circle) made
+                # fly-straight and turn-in alternate round a slot 0.9-1 m away, an orbit
+                # that 2 cm of noise found in S6 (uav4 arriving at 25 s, not 8.5 s)
+                reach = prm.r_goal_m if ltm_apf and prm.capture_r_m > 0.0 else 0.0
+                straight &= unreachable_by_turning(q, psi, v_eff, goals, lim, (c, s), reach)
                 n_psi = np.where(straight, 0.0, n_psi)
                 cap_r = prm.capture_r_m
                 if ltm_apf and cap_r > 0.0:

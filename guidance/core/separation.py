@@ -156,11 +156,16 @@ def separation_accel_sided(
         use = np.ones(k.size, dtype=bool) if sided is None else sided[k]
         side_out[k] = np.where(use, sd, 0)
         agree = (cross * sd > 0.0) & (d > 1e-6)
+        wrong_side = use & ~agree
         safe_d = np.where(agree, d, 1.0)
         # otherwise the unit normal of dv on the decided side: left (-dvy, dvx) for +1
         nx = np.where(use, np.where(agree, mx[k] / safe_d, -sd * dvy[k] / sp), nx)
         ny = np.where(use, np.where(agree, my[k] / safe_d, sd * dvx[k] / sp), ny)
     t_eff = np.maximum(t_star[k], t_floor_s)
+    if side is not None:
+        # pushed to the decided side from the other: the miss must travel through zero, so
+        # the distance to cover is want + |m|, not want - |m|
+        d = np.where(wrong_side, -d, d)
     mag = np.minimum(gain * share[k] * 2.0 * (want - d) / (t_eff * t_eff), a_max_m_s2)
     out[k, 0] = mag * nx
     out[k, 1] = mag * ny

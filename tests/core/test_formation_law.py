@@ -270,14 +270,32 @@ def test_d22_capture_detects_a_slot_inside_the_turn_circle() -> None:
 
 
 def test_slot_orbit_is_broken_by_flying_straight() -> None:
-    # a follower circling its slot at 0.55 m tangentially (the loiter D22 warns about)
+    # a follower circling its slot at 0.55 m tangentially (the loiter D22 warns about); with
+    # r_goal = 0.2 m its full turn (R_min = 0.5 m, centre 0.05 m from the slot) passes 0.45 m
+    # from the slot, never within r_goal: out of reach by turning, so it flies straight first
+    # (the apf baseline keeps the bare test: the slot inside the turn circle)
+    for method, r_goal in ((Method.LTM_APF, 0.2), (Method.APF, 0.5)):
+        law = make_law(method, nav_mode=NavMode.STATIC, r_goal_m=r_goal)
+        g = FORMATION.goals
+        q = g.copy()
+        q[0] = g[0] + np.array([0.55, 0.0])
+        psi = np.full(5, 0.0)
+        psi[0] = math.pi / 2  # tangential
+        state = law.initial_state(q, 0.0)
+        state, out = law.tick(state, q, psi, np.ones(5), Obstacles.none(), 0.0)
+        assert not out.arrived[0]
+        assert out.setpoint.heading_rad[0] == pytest.approx(psi[0])  # no turn: fly out first
+
+
+def test_slot_within_r_goal_of_the_full_turn_is_turned_into() -> None:
+    # robustness extension (ltm-apf): with r_goal = R_min = 0.5 m that full turn passes
+    # 0.45 m from the slot, inside r_goal: E5 turns in at once, and the follower arrives
     law = make_law(nav_mode=NavMode.STATIC)
     g = FORMATION.goals
     q = g.copy()
     q[0] = g[0] + np.array([0.55, 0.0])
     psi = np.full(5, 0.0)
-    psi[0] = math.pi / 2  # tangential
+    psi[0] = math.pi / 2  # tangential: the slot is to the left
     state = law.initial_state(q, 0.0)
     state, out = law.tick(state, q, psi, np.ones(5), Obstacles.none(), 0.0)
-    assert not out.arrived[0]
-    assert out.setpoint.heading_rad[0] == pytest.approx(psi[0])  # no turn: fly out first
+    assert out.setpoint.heading_rad[0] > psi[0] + 0.05  # turning left, toward the slot
