@@ -116,12 +116,14 @@ def config_for_sim(
     return dataclasses.replace(cfg, **overrides) if overrides else cfg
 
 
-def truth_source(sim: Any) -> Callable[[], tuple[Any, Any, Any]]:
-    """Ground truth (q, psi, v) of the simulator at the moment of a control tick."""
+def truth_source(sim: Any) -> Callable[[], tuple[Any, Any, Any, float]]:
+    """Ground truth (q, psi, v, t) of the simulator at the moment of a control tick; t is
+    the simulator's clock (its aircraft's time_boot_ms / 1000), so the records place each
+    sample at the time it was true."""
 
-    def read() -> tuple[Any, Any, Any]:
+    def read() -> tuple[Any, Any, Any, float]:
         t = sim.truth()
-        return t.q, t.psi, t.v
+        return t.q, t.psi, t.v, float(t.t)
 
     return read
 

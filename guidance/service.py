@@ -303,7 +303,14 @@ class Law:
 # ---- the service --------------------------------------------------------------------------
 
 
-TruthSource = Callable[[], tuple[FloatArray, FloatArray, FloatArray] | None]
+# ground truth for the records (a simulator's): (q, psi, v) now, or (q, psi, v, t) with t its
+# own clock, vehicle seconds (the simulator's time_boot_ms / 1000)
+TruthSource = Callable[
+    [],
+    tuple[FloatArray, FloatArray, FloatArray]
+    | tuple[FloatArray, FloatArray, FloatArray, float]
+    | None,
+]
 
 
 class FormationService:
@@ -339,12 +346,18 @@ class FormationService:
                 float(self.scenario.obstacles.radius[k]),
             )
         self.law: Law | None = None
-        self.t0_vehicle_s: float | None = None  # reference vehicle clock at formation start
+        # the fleet clock (see `_fleet_time`) at the law's t = 0: its first controlled tick
+        self.t0_vehicle_s: float | None = None
+        # per aircraft: (offset of its time_boot_ms clock from the fleet clock, its clock's
+        # reset count when the offset was taken)
+        self._clock_offsets: dict[int, tuple[float, int]] = {}
+        self._fleet_last: tuple[float, float, float] | None = None  # (wall, fleet t, scale)
         self.t_s = 0.0
         self.tick_no = 0
         self._stop = asyncio.Event()
         self._stop_reason = "stopped"
         self._paused = False
+        self._restart_due = False  # a resume: the law restarts at its first controlled tick
         self._arrived = np.zeros(self.n, dtype=bool)
         self._samples: list[
             tuple[float, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
@@ -638,21 +651,23 @@ class FormationService:
         """
         p = slot.proxy
         assert p.adapter is not None
+        if slot.phase in (Phase.EXTERNAL, Phase.HANDED_BACK):
+            return  # let go: never commanded back into the guided interface
         self._set_phase(slot, Phase.ENTERING)
         scale = self.config.time_scale or p.clock.scale
         if stream_first and p.adapter.stream_before_mode:
             await asyncio.sleep(PX4_PRE_OFFBOARD_STREAM_S / scale)
         last: BaseException | None = None
         for _ in range(5):
+            if slot.phase is not Phase.ENTERING:
+                return  # decided otherwise meanwhile (lost, paused, let go): no switch
             try:
                 await p.set_guided()
                 slot.guided_since_wall = time.monotonic()
                 slot.guided_confirmed = False
-                # under the law at once: an aircraft in the guided interface is never left
-                # flying uncommanded while the others are still switching (the law starts
-                # with the first one; the rest join its graph as they come in)
-                if self.law is None:
-                    self._start_law()
+                # under the law from the next tick (`_tick` starts the law, t = 0, at the
+                # first tick with an aircraft in the guided interface; the rest join its
+                # graph as they come in), never left flying uncommanded meanwhile
                 if slot.phase is Phase.ENTERING and not self._paused:
                     self._set_phase(slot, Phase.FORMATION)
                 return
@@ -663,12 +678,34 @@ class FormationService:
         assert last is not None
         raise last
 
-    def _start_law(self) -> None:
-        q, _, _, _ = self._fleet_arrays(time.monotonic(), count=False)
-        ref = self._ref_slot()
-        self.t0_vehicle_s = ref.proxy.clock.now_s()
-        self.t_s = 0.0
-        self.law = Law(self.config, self.formation, q, 0.0)
+    def _start_law(self, q: FloatArray, wall: float) -> None:
+        """The law's t = 0 is this tick: the first one whose setpoints reach an aircraft in
+        the guided interface, i.e. when the aircraft are released to the law (the bundled
+        simulator's frozen start is released by the first setpoint in OFFBOARD / the first
+        GUIDED_CHANGE_HEADING), as the offline run starts its law at t = 0 with the aircraft
+        at their start states. (Started at the first COMMAND_ACK instead, the law's clock ran
+        ahead of the aircraft by the time to the next tick plus any stall before it: a common
+        offset of 0.2-0.4 s between online and offline paths, issue 4.)"""
+        now = self._fleet_time(wall)
+        t0 = now if now is not None else 0.0
+        q0 = q.copy()
+        # Aircraft held at their start that were released before this tick (by the setpoint
+        # streamed while their OFFBOARD switch was not yet acknowledged, and a loop stall
+        # before the acknowledgement was read: measured 0.22 s once): the law's t = 0 goes
+        # back to the earliest such release, from where they were held
+        for s in self.slots:
+            rel, off = s.proxy.release, self._clock_offsets.get(s.index)
+            if rel is None or off is None or now is None:
+                continue
+            t_rel = rel[0] - off[0]  # on the fleet clock
+            if now - 1.0 < t_rel < t0:
+                t0 = t_rel
+            if now - 1.0 < t_rel <= now:
+                x, y = self.frame.to_enu(rel[1].lat_deg, rel[1].lon_deg)
+                q0[s.index] = (float(x), float(y))
+        self.t0_vehicle_s = t0
+        self.law = Law(self.config, self.formation, q0, 0.0)
+        self.t_s = 0.0 if now is None else now - t0
 
     def _ref_slot(self) -> Slot:
         for s in self.slots:
@@ -676,13 +713,45 @@ class FormationService:
                 return s
         return self.slots[0]
 
+    # ---- the fleet's clock --------------------------------------------------------------
+
+    def _fleet_time(self, wall: float) -> float | None:
+        """The fleet's clock at wall time `wall`, vehicle seconds (None before any aircraft's
+        clock is known).
+
+        The reference aircraft's time_boot_ms projected to `wall`, minus that aircraft's
+        offset from the fleet clock. Each aircraft's offset is fixed when its clock is first
+        known (again after a reboot restarts it), from the fleet clock then: real aircraft
+        boot at different times, so their time_boot_ms differ by minutes, and the mission
+        time and the tick schedule must not jump when the reference aircraft changes (it is
+        lost, say)."""
+        base: float | None = None
+        for s in sorted(self.slots, key=lambda s: s.phase is Phase.LOST):
+            c, o = s.proxy.clock, self._clock_offsets.get(s.index)
+            if c.known and o is not None and o[1] == c.resets:
+                base = c.now_s(wall) - o[0]
+                break
+        if base is None and self._fleet_last is not None:
+            w0, t0, k = self._fleet_last  # every aligned clock restarted: run on by the wall
+            base = t0 + k * (wall - w0)
+        for s in self.slots:
+            c, o = s.proxy.clock, self._clock_offsets.get(s.index)
+            if not c.known or (o is not None and o[1] == c.resets):
+                continue
+            if base is None:
+                base = c.now_s(wall)  # the first clock known defines the fleet clock
+            self._clock_offsets[s.index] = (c.now_s(wall) - base, c.resets)
+        if base is not None:
+            self._fleet_last = (wall, base, self._ref_slot().proxy.clock.scale)
+        return base
+
     # ---- the control loop ---------------------------------------------------------------
 
-    def _mission_time(self) -> float:
-        ref = self._ref_slot()
-        if self.t0_vehicle_s is None or not ref.proxy.clock.known:
+    def _mission_time(self, wall: float | None = None) -> float:
+        now = self._fleet_time(time.monotonic() if wall is None else wall)
+        if self.t0_vehicle_s is None or now is None:
             return 0.0
-        return ref.proxy.clock.now_s() - self.t0_vehicle_s
+        return now - self.t0_vehicle_s
 
     async def _control_loop(self) -> str:
         """The fleet's tick, on the vehicles' clock. Returns the reason the flight ended."""
@@ -696,11 +765,11 @@ class FormationService:
             scale = self.config.time_scale or (
                 ref.proxy.clock.scale if ref.proxy.clock.known else 1.0
             )
-            if ref.proxy.clock.known:
-                now_v = ref.proxy.clock.now_s()
+            fleet_now = self._fleet_time(time.monotonic())
+            if fleet_now is not None:
                 if next_vehicle_t is None:
-                    next_vehicle_t = now_v
-                wait_wall = (next_vehicle_t - now_v) / scale
+                    next_vehicle_t = fleet_now
+                wait_wall = (next_vehicle_t - fleet_now) / scale
                 scheduled_wall = time.monotonic() + max(wait_wall, 0.0)
             else:
                 wait_wall = period
@@ -711,7 +780,9 @@ class FormationService:
             lateness = wake - scheduled_wall
             if next_vehicle_t is not None:
                 next_vehicle_t += period
-                now_v = ref.proxy.clock.now_s(wake) if ref.proxy.clock.known else next_vehicle_t
+                now_v = self._fleet_time(wake)
+                if now_v is None:
+                    now_v = next_vehicle_t
                 if now_v > next_vehicle_t + period:  # fell behind by more than a period
                     behind = int((now_v - next_vehicle_t) / period)
                     self.stats.missed += behind
@@ -764,7 +835,9 @@ class FormationService:
             # the round trip (telemetry in, setpoint out; the fleet's median until this
             # aircraft has its own sample), at most half a second
             rtt = s.rtt_s if s.rtt_s > 0.0 else fleet_rtt
-            age[i] = min(a + rtt, 0.5)
+            # (a held aircraft, see VehicleState.held, is where it reports until released:
+            # the law's start state, t = 0, is its held state, as offline)
+            age[i] = 0.0 if st.held else min(a + rtt, 0.5)
             ok[i] = True
             if count and (st.seq <= s.last_seq or a > self.config.stale_after_s):
                 s.stale_ticks += 1
@@ -821,13 +894,26 @@ class FormationService:
             if s.phase is not Phase.LOST and age > timeout:
                 s.lost_count += 1
                 self._set_phase(s, Phase.LOST)
+                self._cancel_slot_task(s)  # a re-entry under way is moot (redone on its return)
                 self._emit(EventKind.LINK_LOST, s.cfg.id, f"nothing heard for {age:.1f} s")
                 if s.index == self.formation.leader and self.law is not None:
                     self._leader_lost()
             elif s.phase is Phase.LOST and age < timeout and s.proxy.state_age_s(wall) < timeout:
                 self._emit(EventKind.LINK_BACK, s.cfg.id)
                 self._set_phase(s, Phase.ENTERING)
-                s.task = asyncio.create_task(self._rejoin(s), name=f"rejoin-{s.cfg.id}")
+                self._start_slot_task(s, self._rejoin(s), f"rejoin-{s.cfg.id}")
+
+    def _cancel_slot_task(self, s: Slot) -> None:
+        if s.task is not None and not s.task.done():
+            s.task.cancel()
+
+    def _start_slot_task(self, s: Slot, coro: Any, name: str) -> None:
+        """The slot's one background task (a re-entry): any earlier one is cancelled first,
+        so two re-entries never run at once and none outlives the decision that replaced it
+        (a stale one failing late set a let-go aircraft LOST, then re-entered it)."""
+        self._cancel_slot_task(s)
+        s.task = asyncio.create_task(coro, name=name)
+        s.task.add_done_callback(_log_task_error)
 
     # A heartbeat this much vehicle time after the switch's ACK that does not show the guided
     # mode is the autopilot's own decision, even before one confirmed the switch (one sent
@@ -854,6 +940,7 @@ class FormationService:
                 continue
             old = s.phase
             s.phase = Phase.EXTERNAL
+            self._cancel_slot_task(s)  # nothing of ours may command it any more
             self._emit(
                 EventKind.PHASE,
                 s.cfg.id,
@@ -873,9 +960,10 @@ class FormationService:
             await self._enter_guided(slot)
         except (LinkError, GuidanceError) as exc:
             log.warning("%s: could not re-enter the guided interface: %s", slot.cfg.id, exc)
-            self._set_phase(slot, Phase.LOST)
+            if slot.phase is Phase.ENTERING:  # (not if it was decided otherwise meanwhile)
+                self._set_phase(slot, Phase.LOST)
             return
-        if self._paused:
+        if self._paused and slot.phase in (Phase.ENTERING, Phase.FORMATION):
             self._set_phase(slot, Phase.PAUSED)
             with contextlib.suppress(LinkError):
                 await slot.proxy.loiter()
@@ -886,7 +974,11 @@ class FormationService:
             self._emit(EventKind.LEADER_CHANGE, self.slots[old].cfg.id, "leader lost: all loiter")
             self.request_stop("leader_lost")
             return
-        active = np.array([s.phase in (Phase.FORMATION, Phase.ARRIVED) for s in self.slots])
+        # candidates: every aircraft still in the flight, also those paused or re-entering
+        # the guided interface (a resume is under way): a leader lost while the others are
+        # between a pause and the law ended the flight although they were about to fly on
+        flying = (Phase.FORMATION, Phase.ARRIVED, Phase.ENTERING, Phase.PAUSED)
+        active = np.array([s.phase in flying for s in self.slots])
         active[old] = False
         if not active.any():
             self.request_stop("leader_lost")
@@ -927,10 +1019,16 @@ class FormationService:
             ):
                 with contextlib.suppress(LinkError, VehicleStateError):
                     p.hold_course_setpoint(alt)
+        if any(s.phase is Phase.FORMATION for s in self.slots):
+            if self.law is None:
+                self._start_law(q, wall)
+            elif self._restart_due and not self._paused:
+                self._restart_due = False
+                self.law.restart(q, max(self.t_s, self._mission_time(wall)))
         if self.law is None:
             self._publish(q, psi, v)
             return None
-        self.t_s = max(self.t_s, self._mission_time())
+        self.t_s = max(self.t_s, self._mission_time(wall))
         present = np.array([s.phase in (Phase.FORMATION, Phase.ARRIVED) for s in self.slots])
         active = present & ok
         heading = np.full(self.n, np.nan)
@@ -1192,12 +1290,20 @@ class FormationService:
     def _record(
         self, q: FloatArray, psi: FloatArray, v: FloatArray, heading: FloatArray, speed: FloatArray
     ) -> None:
+        t = self.t_s
         if self.truth is not None:
             truth = self.truth()
             if truth is not None:
-                q, psi, v = truth
+                q, psi, v = truth[0], truth[1], truth[2]
+                if len(truth) == 4 and self.t0_vehicle_s is not None:
+                    # the truth at its own time: the tick's t is the vehicles' clock projected
+                    # from their last telemetry, ahead of a simulator that shares this event
+                    # loop by a stall's length until it has caught up (a truth sample labelled
+                    # with it was off by 2.5 m/s x the stall: 0.3-0.7 m after a 40-100 ms
+                    # stall at 3x, most of the offline-online spread once measured)
+                    t = float(truth[3]) - self.t0_vehicle_s
         gamma = self.law.gamma() if self.law is not None else np.full(2, np.nan)
-        sample = (self.t_s, q.copy(), psi.copy(), v.copy(), heading, speed, gamma)
+        sample = (t, q.copy(), psi.copy(), v.copy(), heading, speed, gamma)
         if self._samples and sample[0] <= self._samples[-1][0]:
             return  # the clock did not advance (no new telemetry): not a new sample
         self._samples.append(sample)
@@ -1312,8 +1418,17 @@ class FormationService:
             if self._paused:
                 return False, "already paused"
             self._paused = True
+            keeping = self.config.on_arrival == "station_keep"
             for s in self.slots:
-                if s.phase in (Phase.FORMATION, Phase.ENTERING):
+                # every aircraft under the law, those station keeping at their slots too:
+                # the law does not tick while paused, and one left in OFFBOARD without
+                # setpoints was taken to Hold by PX4's offboard-loss failsafe, let go as
+                # taken over, and (the leader) ended the flight 'leader_lost' (issue 4)
+                if s.phase in (Phase.FORMATION, Phase.ENTERING) or (
+                    keeping and s.phase is Phase.ARRIVED
+                ):
+                    if s.phase is Phase.ARRIVED:
+                        self._arrived[s.index] = False  # it arrives again after the resume
                     self._set_phase(s, Phase.PAUSED)
                     self._spawn(self._safe(s.proxy.loiter()), f"pause-{s.cfg.id}")
             return True, "all aircraft loitering"
@@ -1321,18 +1436,17 @@ class FormationService:
             if not self._paused:
                 return False, "not paused"
             self._paused = False
-            if self.law is not None:
-                # the navigation point re-starts from where the fleet is (it would otherwise
-                # have run on toward the target during the pause)
-                q, _, _, _ = self._fleet_arrays(time.monotonic(), count=False)
-                self.law.restart(q, self.t_s)
+            # the navigation point re-starts from where the fleet is when the law takes the
+            # aircraft back, at the first tick with one of them in the guided interface
+            # again (`_tick`): restarted here, it ran on toward the target while they were
+            # still loitering through the re-entry (1.2 s of PX4's pre-OFFBOARD stream)
+            self._restart_due = self.law is not None
             for s in self.slots:
                 if s.phase is Phase.PAUSED:
                     self._set_phase(s, Phase.ENTERING)
                     # the slot's task: the hand-back cancels it (a re-entry still under way
                     # must not switch an aircraft back to the guided interface after it)
-                    s.task = asyncio.create_task(self._rejoin(s), name=f"resume-{s.cfg.id}")
-                    s.task.add_done_callback(_log_task_error)
+                    self._start_slot_task(s, self._rejoin(s), f"resume-{s.cfg.id}")
             return True, "resuming formation flight"
         if cmd.kind == "abort":
             self.request_stop("aborted")

@@ -35,6 +35,7 @@ from guidance.mavlink.errors import LinkError, LinkTimeout
 log = logging.getLogger(__name__)
 
 UINT16_MAX = 65535
+EARTH_RADIUS_M = 6_378_137.0  # WGS-84 equatorial (metre-scale offsets between samples)
 MAX_TURN_RATE_RAD_S = 3.0  # a bound on a fixed-wing's course rate (noise never exceeds it)
 
 
@@ -101,6 +102,11 @@ class VehicleState:
     # rate of change of the course over ground (CCW positive), rad/s of vehicle time, from
     # successive samples (lightly smoothed); 0 while unknown or (nearly) still
     turn_rate_rad_s: float = 0.0
+    # the position is exactly the previous sample's while a ground speed is reported: the
+    # aircraft is held where it is (the bundled simulator's frozen start, until released),
+    # so it is not dead-reckoned along that velocity (a flying aircraft at metres per second
+    # moves hundreds of 1e-7 deg between samples)
+    held: bool = False
 
     @property
     def t_s(self) -> float:
@@ -149,10 +155,12 @@ class VehicleClock:
         self._first: tuple[float, float] | None = None
         self._last: tuple[float, float] | None = None
         self._estimate = 1.0
+        self.resets = 0  # times the vehicle's clock restarted (a reboot)
 
     def observe(self, wall_s: float, vehicle_s: float) -> None:
         if self._last is not None and vehicle_s < self._last[1] - 1.0:
             self._first = None  # the vehicle rebooted: its clock restarted
+            self.resets += 1
         if self._first is None:
             self._first = (wall_s, vehicle_s)
         self._last = (wall_s, vehicle_s)
@@ -244,6 +252,9 @@ class VehicleProxy:
         self.last_rx_wall_s = math.nan
         self._seq = 0
         self._yaw_rad = math.nan
+        # the last release from a held state (see VehicleState.held): (the vehicle time it
+        # started to move, estimated, s; the last held sample)
+        self.release: tuple[float, VehicleState] | None = None
         self._unknown_logged: set[str] = set()
         self._hb_event = asyncio.Event()
         self._state_event = asyncio.Event()
@@ -334,6 +345,21 @@ class VehicleProxy:
                 raw = math.remainder(course - prev.course_rad, 2.0 * math.pi) / dt
                 raw = max(-MAX_TURN_RATE_RAD_S, min(MAX_TURN_RATE_RAD_S, raw))
                 rate = 0.5 * prev.turn_rate_rad_s + 0.5 * raw
+        held = (
+            prev is not None
+            and tb > prev.time_boot_ms
+            and lat == prev.lat_deg
+            and lon == prev.lon_deg
+            and gs > 0.5
+        )
+        if prev is not None and prev.held and not held and gs > 0.5:
+            # released: it moved off its held position since the last held sample; it left
+            # it about (distance moved) / (speed) before this sample
+            north = math.radians(lat - prev.lat_deg) * EARTH_RADIUS_M
+            east = math.radians(lon - prev.lon_deg) * EARTH_RADIUS_M * math.cos(math.radians(lat))
+            moved_s = math.hypot(north, east) / gs
+            t_rel = max(prev.t_s, min(tb / 1000.0, tb / 1000.0 - moved_s))
+            self.release = (t_rel, prev)
         self.state = VehicleState(
             self.system_id,
             self._seq,
@@ -350,6 +376,7 @@ class VehicleProxy:
             course,
             yaw,
             rate,
+            held,
         )
         self.clock.observe(wall, tb / 1000.0)
         self._state_event.set()

@@ -110,3 +110,52 @@ async def test_abort_hands_back_at_once(fly: Any) -> None:
     assert flight.result.reason == "aborted" and flight.result.t_s < 4.0
     assert set(flight.result.phases.values()) == {Phase.HANDED_BACK}
     assert set(flight.truth_modes.values()) <= {"LOITER", "GUIDED"}
+
+
+async def test_pause_with_an_aircraft_station_keeping_loiters_it_too_and_resume_flies_on(
+    fly: Any,
+) -> None:
+    """A pause while the leader is at its slot (station keeping, still in OFFBOARD) and the
+    others are still on their way. The pause must take every aircraft under the law to a
+    loiter, the station-keeping one included: left in OFFBOARD without setpoints (the law
+    does not tick while paused) PX4's offboard-loss failsafe took it to Hold a second later,
+    the service let it go as taken over (phase external), and, the leader being gone with the
+    rest paused, the flight ended 'leader_lost' (issue 4)."""
+    rec = Recorder()
+    q: asyncio.Queue[OperatorCommand] = asyncio.Queue()
+    seen: dict[str, Any] = {}
+
+    async def during(service: Any, sim: Any) -> None:
+        service.observers.append(rec)
+        service.commands = q
+        lead = service.formation.leader
+        await until(
+            lambda: (
+                len(service.slots) == service.n
+                and service.slots[lead].phase is Phase.ARRIVED
+                and any(s.phase is Phase.FORMATION for s in service.slots)
+            )
+        )
+        seen["at_pause"] = {s.cfg.id: s.phase for s in service.slots}
+        q.put_nowait(OperatorCommand("p", "pause"))
+        await until(lambda: "p" in rec.results)
+        await until(lambda: set(sim.truth().modes) == {"LOITER"}, 10.0)
+        t = service.t_s
+        await until(lambda: service.t_s > t + 2.0)  # past PX4's COM_OF_LOSS_T (1 s)
+        seen["paused"] = {s.cfg.id: s.phase for s in service.slots}
+        q.put_nowait(OperatorCommand("r", "resume"))
+        await until(lambda: "r" in rec.results)
+
+    # S1: the leader reaches its slot about 2.5 s before the last follower
+    flight = await fly("paper-fig8-obstacles.yaml", "px4", during=during)
+    lead_id = flight.service.scenario.ids[flight.service.scenario.formation.leader]
+    assert seen["at_pause"][lead_id] is Phase.ARRIVED, seen
+    assert flight.result.reason == "arrived", (flight.result, flight.service._events[-8:])
+    assert rec.results["p"][0] and rec.results["r"][0]
+    assert set(seen["paused"].values()) == {Phase.PAUSED}, seen["paused"]
+    # no failsafe in the simulator: the pause commanded each aircraft's loiter
+    assert not [e for e in flight.sim.events if e.kind == "failsafe"], flight.sim.events
+    assert not [e for e in flight.service._events if "->external" in e.detail]
+    assert set(flight.result.phases.values()) == {Phase.HANDED_BACK}
+    assert flight.service.formation.leader == flight.service.scenario.formation.leader
+    assert flight.metrics is not None and flight.metrics["collisions"] == 0

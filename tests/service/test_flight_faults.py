@@ -4,11 +4,13 @@ restored; signing with an unsigned impostor on the same port. Judged from ground
 from __future__ import annotations
 
 import asyncio
+import time
 from pathlib import Path
 from typing import Any
 
 import pytest
 import yaml
+from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from guidance.events import EventKind, Phase
@@ -147,13 +149,8 @@ async def test_signed_flight_and_unsigned_impostor_ignored(
     assert record["modes"] == {"OFFBOARD"}, record["modes"]  # and none took effect
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="issue 4: once in eight runs ~820 messages (not only heartbeats/TIMESYNC) still "
-    "went to the aircraft after it was let go: the external detection raced something",
-)
 async def test_autopilot_leaving_offboard_by_itself_is_let_go_and_the_rest_fly_on(
-    fly: Any,
+    fly: Any, tmp_path: Path
 ) -> None:
     """uav2's setpoints stop reaching it (its inbound link cut, its telemetry still heard):
     PX4's offboard-loss failsafe takes it to Hold. The service sees the mode in its heartbeat,
@@ -166,6 +163,7 @@ async def test_autopilot_leaving_offboard_by_itself_is_let_go_and_the_rest_fly_o
         sim.link("uav2").fault_in.is_cut = True  # only what the service sends is lost
         await wait_for(lambda: service.slots[1].phase is Phase.EXTERNAL, timeout_s=20.0)
         record["t_external"] = service.t_s
+        record["wall_external"] = time.time()  # the tlog's clock
         record["active_uav2"] = bool(service.law.state.active[1])
         sent = service.slots[1].proxy.link.stats.tx_messages
         record["tx_at_external"] = sent
@@ -178,8 +176,18 @@ async def test_autopilot_leaving_offboard_by_itself_is_let_go_and_the_rest_fly_o
             record["others"] = {s.phase for s in service.slots if s.cfg.id != "uav2"}
             await asyncio.sleep(0.05)
 
-    flight = await fly("paper-fig7-formation.yaml", "px4", during=during)
+    flight = await fly("paper-fig7-formation.yaml", "px4", during=during, out_dir=tmp_path)
     svc = flight.service
+    # what went to it after it was let go, by type, from the service's own tlog (the sent
+    # frames, system 255): heartbeats and TIMESYNC only, never a setpoint or a command
+    log = mavutil.mavlink_connection(str(tmp_path / "uav2.tlog"))
+    after: dict[str, int] = {}
+    while (m := log.recv_match()) is not None:
+        if m.get_srcSystem() == 255 and m._timestamp > record["wall_external"]:
+            after[m.get_type()] = after.get(m.get_type(), 0) + 1
+    log.close()
+    assert set(after) <= {"HEARTBEAT", "TIMESYNC"}, after
+    assert after.get("HEARTBEAT", 0) >= 1  # (the log does cover that time)
     # ground truth: the simulator's failsafe took it, and it stayed in Hold to the end
     fs = [e for e in flight.sim.events if e.aircraft == "uav2" and e.kind == "failsafe"]
     assert fs, [e for e in flight.sim.events if e.aircraft == "uav2"]

@@ -1,9 +1,11 @@
-"""The service's lifecycle helpers without a flight: bounded task ends."""
+"""The service's lifecycle without a flight: bounded task ends, where the law's clock starts."""
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+
+import pytest
 
 from guidance.service import _end_task
 
@@ -42,3 +44,64 @@ async def test_a_task_that_ends_on_cancel_is_awaited() -> None:
     await asyncio.sleep(0)
     await _end_task(task, 5.0)
     assert task.cancelled()
+
+
+def test_law_clock_starts_at_the_release_of_aircraft_held_at_their_start() -> None:
+    """Issue 4: the law's t = 0 is when the aircraft leave their (simulator's frozen) start.
+    Here they were released 0.19 s before the law's first tick (the setpoint streamed while
+    their OFFBOARD acknowledgement was not yet read, then a stall): t = 0 goes back to the
+    release, and the law starts from where they were held, not from where they are now."""
+    import math
+    import time
+    from pathlib import Path
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from guidance.events import Phase
+    from guidance.mavlink.vehicle import VehicleProxy
+    from guidance.mission import load_mission
+    from guidance.service import FormationService, ServiceConfig, Slot
+
+    root = Path(__file__).resolve().parents[2]
+    cfg = ServiceConfig.from_mission(load_mission(root / "missions/paper-fig7-formation.yaml"))
+    svc = FormationService(cfg)
+
+    class Wire:
+        def add_handler(self, system_id: int, handler: object) -> None:
+            self.handler = handler
+
+        def send(self, msg: object, system_id: int | None = None) -> None:
+            pass
+
+    enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    dec = mavlink.MAVLink(None)
+
+    def feed(w: Wire, tb: int, x: float, y: float) -> None:
+        lat, lon = svc.frame.to_geodetic(x, y)
+        msg = mavlink.MAVLink_global_position_int_message(
+            tb, round(float(lat) * 1e7), round(float(lon) * 1e7), 538_000, 50_000, 250, 0, 0, 0
+        )
+        (m,) = dec.parse_buffer(msg.pack(enc))
+        w.handler(m)  # type: ignore[attr-defined]
+
+    start = svc.scenario.start.q
+    for k, a in enumerate(cfg.aircraft):
+        w = Wire()
+        proxy = VehicleProxy(w, a.system_id)  # type: ignore[arg-type]
+        svc.slots.append(Slot(k, a, proxy, phase=Phase.FORMATION))
+        x, y = float(start[k, 0]), float(start[k, 1])
+        for tb in (2000, 2025, 2050):  # held: 2.5 m/s north reported, not moving
+            feed(w, tb, x, y)
+        for tb in range(2075, 2251, 25):  # released at 2.060 s, flying north at 2.5 m/s
+            feed(w, tb, x, y + 2.5 * (tb - 2060) / 1000.0)
+    wall = time.monotonic()
+    q, _, _, _ = svc._fleet_arrays(wall, count=False)
+    svc._start_law(q, wall)
+    assert svc.t0_vehicle_s is not None
+    assert svc.t0_vehicle_s == pytest.approx(2.060, abs=0.006)
+    assert svc.t_s == pytest.approx(0.19, abs=0.01)
+    assert svc.law is not None
+    # the navigation point starts at the leader's held (start) position
+    lead = svc.formation.leader
+    anchor = svc.law.state.gamma_anchor
+    assert math.dist(anchor, start[lead]) < 0.02, (anchor, start[lead])

@@ -2,13 +2,20 @@
 the same paths within a stated tolerance, compared sample by sample in mission time up to
 each aircraft's offline arrival.
 
-Measured here (speed 3, 2-core machine, max over the path): S0 0.19-1.17 m (the larger
-figures are about the same for every aircraft: a common start offset of 0.2-0.4 s);
-S1 0.09-1.9 m (most runs under 0.4 m; with obstacles the law's route choices amplify
-centimetre-level differences, see issue 4). Tolerances: S0 0.75 m, S1 2.0 m, and under 15 %
-of the path length.
-The online run differs by the wire: telemetry quantised to 1e-7 deg (about 1 cm) and up to
-one telemetry period old, a setpoint applied after its transit, a start a few ms apart.
+Measured here (speed 3, 2-core machine shared with other jobs, max over the path, issue 4
+fixed: the law's t = 0 is its first controlled tick, the aircraft's release from the frozen
+start; a held aircraft is not dead-reckoned; the truth is recorded at its own time): S0
+0.06-0.18 m in 20 runs (the 0.18 m with 100-150 ms loop stalls); S1 0.20-0.57 m in 13 runs
+(with obstacles the law's route choices amplify centimetre-level differences). Before, S0
+was 0.19-1.17 m: a common start offset of 0.2-0.4 s (the law's clock started at the first
+OFFBOARD acknowledgement, the aircraft left their start at the next setpoint, later by any
+stall in between) and truth samples labelled with the vehicles' projected clock (ahead of
+the simulator during a stall). Tolerances: S0 0.3 m, S1 1.0 m (about 1.7 times the worst
+measured), and under 15 % of the path length.
+The online run still differs by the wire: telemetry quantised to 1e-7 deg (about 1 cm) and
+up to one telemetry period old (predicted along its arc), a setpoint applied after its
+transit or late by a loop stall, an aircraft released one tick before the law if its
+OFFBOARD acknowledgement came after a tick's streamed setpoint.
 """
 
 from __future__ import annotations
@@ -21,7 +28,7 @@ import pytest
 from guidance.mission import load_mission
 from guidance.simulate import simulate
 
-TOL_M = {"paper-fig7-formation.yaml": 0.75, "paper-fig8-obstacles.yaml": 2.0}
+TOL_M = {"paper-fig7-formation.yaml": 0.3, "paper-fig8-obstacles.yaml": 1.0}
 
 
 def max_deviation(offline: Any, online: Any) -> np.ndarray:
@@ -39,12 +46,6 @@ def max_deviation(offline: Any, online: Any) -> np.ndarray:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=False,
-    reason="issue 4: online paths drift from offline by up to 1.2 m (S0) / 1.9 m (S1) in "
-    "some runs: a common start offset of 0.2-0.4 s between the law's t = 0 and the aircraft "
-    "leaving their frozen start, and the law's sensitivity to cm-level differences",
-)
 @pytest.mark.parametrize("mission", sorted(TOL_M))
 async def test_online_path_matches_offline(mission: str, fly: Any, missions_dir: Any) -> None:
     scenario = load_mission(missions_dir / mission).to_scenario()
@@ -52,6 +53,12 @@ async def test_online_path_matches_offline(mission: str, fly: Any, missions_dir:
     flight = await fly(mission, "px4")
     online = flight.result.trajectory
     assert online.t[0] < 0.1  # the recorded flight starts with the law
+    # the law's t = 0 is when the aircraft left their frozen start (the simulator's clock,
+    # which is the vehicles' time_boot_ms): within a control period
+    released = [e.t for e in flight.sim.events if e.kind == "unfrozen"]
+    assert len(released) == len(scenario.ids)
+    t0 = flight.service.t0_vehicle_s
+    assert all(abs(t - t0) <= 1.0 / scenario.control_rate_hz for t in released), (t0, released)
     dev = max_deviation(offline, online)
     assert np.all(dev <= TOL_M[mission]), dict(zip(scenario.ids, dev.round(3), strict=True))
     # and not trivially: the paths are long and the deviation is small against them

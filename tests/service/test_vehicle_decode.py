@@ -239,3 +239,32 @@ def test_course_rate_from_successive_samples_smoothed_and_bounded() -> None:
     # still: no rate
     reg.handlers[1](gpi(1220, 47.0, 8.0, vn=0.0, ve=0.0, hdg_deg=10.0))
     assert v.state.turn_rate_rad_s == 0.0
+
+
+def test_held_aircraft_not_taken_as_moving_and_its_release_timed() -> None:
+    """The simulator's frozen start: the same position sample after sample while reporting
+    2.5 m/s north. Held (so not dead-reckoned); then it moves off: the release is placed
+    (distance moved) / (speed) before the first moving sample (issue 4: the law's t = 0)."""
+    reg, v = make()
+    h = reg.handlers[1]
+    lat, lon = 47.3977421, 8.5455943
+    h(gpi(1000, lat, lon, vn=2.5, ve=0.0, hdg_deg=0.0))
+    assert v.state is not None and not v.state.held  # one sample: nothing to compare yet
+    h(gpi(1025, lat, lon, vn=2.5, ve=0.0, hdg_deg=0.0))
+    h(gpi(1050, lat, lon, vn=2.5, ve=0.0, hdg_deg=0.0))
+    assert v.state.held and v.release is None
+    # 2.5 cm north of the held point at 2.5 m/s: it left 10 ms before this sample
+    dlat = math.degrees(0.025 / 6_378_137.0)
+    h(gpi(1075, lat + dlat, lon, vn=2.5, ve=0.0, hdg_deg=0.0))
+    assert not v.state.held and v.release is not None
+    t_rel, held = v.release
+    assert t_rel == pytest.approx(1.065, abs=0.002)
+    assert held.time_boot_ms == 1050 and held.lat_deg == lat
+    # flying on: never held again while it moves
+    h(gpi(1100, lat + 2 * dlat, lon, vn=2.5, ve=0.0, hdg_deg=0.0))
+    assert not v.state.held and v.release[0] == t_rel
+    # an aircraft at rest (speed 0) is not "held": nothing to dead-reckon anyway
+    reg2, w = make()
+    reg2.handlers[1](gpi(1000, lat, lon, vn=0.0, ve=0.0, hdg_deg=0.0))
+    reg2.handlers[1](gpi(1025, lat, lon, vn=0.0, ve=0.0, hdg_deg=0.0))
+    assert w.state is not None and not w.state.held
