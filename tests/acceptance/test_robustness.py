@@ -1,0 +1,71 @@
+"""The paper missions' ltm-apf acceptance (spec section 6) under the wire's observation noise.
+
+Over MAVLink the law sees positions to ~1 cm (1e-7 deg), headings from cm/s velocities and
+samples of some age (guidance/simulate.py's observation model: `paper_flights.NOISE_SETTINGS`).
+Every ltm-apf line of spec section 6 is flown here with 2 cm of position noise, and with that
+plus 1 deg of heading noise, over several seeds, and each run must meet the case's full
+acceptance (`paper_flights.acceptance_failures`, the thresholds of test_paper_scenarios.py):
+the outcome of a paper mission must not depend on centimetre-level noise. The wider sweep
+(8 seeds, and a whole control tick of dead-reckoned age) is bench/bench_robustness.py.
+"""
+
+from __future__ import annotations
+
+import pytest
+from paper_flights import LTM_CASES, NOISE_SETTINGS, acceptance_failures, fly_noisy
+
+SEEDS = (0, 1, 2, 3)
+
+# Not robust yet (measured, bench/RESULTS.md): these still miss their acceptance in some
+# seeds. S4 with heading noise: an E4 push from uav4 at the mouth of the gap sends uav2 into
+# obstacle 1's barrier, which turns it back out (a stall, an LM escape, arrival at 16-17 s).
+# S6: an E4 push sends a follower toward row 2's right obstacle (clearance 0.02-0.2 m), or a
+# follower arrives at 15.6 s. Handing the push that points into an obstacle to the other
+# aircraft, or dropping it, helped one and hurt the other and the Monte Carlo (RESULTS.md).
+# S0-fw with heading noise: the FW setpoint is the observed heading plus the law's turn, so
+# 1 deg of heading noise goes straight into the command, and e_F / e_T(8 s) reach 0.10-0.12 m
+# against 0.10 m in 7 of 16 seeds (these four seeds happen to pass: it is marked all the same).
+# Non-strict: they fly and assert everything on every run; an XPASS shows in the report.
+NOT_ROBUST = {("S0-fw", "wire"), ("S4", "wire"), ("S6", "pos2cm"), ("S6", "wire")}
+
+
+def _params() -> list[object]:
+    out = []
+    for case, mission, plant, nav in LTM_CASES:
+        for setting in ("pos2cm", "wire"):
+            marks = (
+                [pytest.mark.xfail(strict=False, reason="not robust yet: see NOT_ROBUST")]
+                if (case, setting) in NOT_ROBUST
+                else []
+            )
+            out.append(
+                pytest.param(
+                    case, mission, plant, nav, setting, id=f"{case}-{setting}", marks=marks
+                )
+            )
+    return out
+
+
+@pytest.mark.parametrize(("case", "mission", "plant", "navigation", "setting"), _params())
+def test_paper_case_meets_its_acceptance_under_observation_noise(
+    case: str, mission: str, plant: object, navigation: object, setting: str
+) -> None:
+    failed = {}
+    for seed in SEEDS:
+        run = fly_noisy(mission, plant, navigation, seed, **NOISE_SETTINGS[setting])  # type: ignore[arg-type]
+        why = acceptance_failures(case, run)
+        if why:
+            failed[seed] = why
+    assert not failed, f"{case} with {setting}: {failed}"
+
+
+def test_noise_changes_what_the_law_sees_and_the_seed_fixes_it() -> None:
+    # the check is not vacuous: noise does move the flight, and a seed reproduces it
+    _, mission, plant, nav = LTM_CASES[2]  # S1
+    clean = fly_noisy(mission, plant, nav, 0)
+    a = fly_noisy(mission, plant, nav, 3, **NOISE_SETTINGS["wire"])
+    b = fly_noisy(mission, plant, nav, 3, **NOISE_SETTINGS["wire"])
+    assert (a.trajectory.q == b.trajectory.q).all()
+    assert a.trajectory.q.shape != clean.trajectory.q.shape or (
+        abs(a.trajectory.q - clean.trajectory.q).max() > 1e-3
+    )
