@@ -91,11 +91,9 @@ def acks(sub: Any, cid: str) -> list[AckMessage]:
     return [m for m in map(AckMessage.model_validate, sub.on("ack")) if m.command_id == cid]
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="issue 4: in one run of five the flight ended 'leader_lost' after pause/resume "
-    "instead of 'aborted' (the service's re-entry after a pause; not found yet)",
-)
+# (issue 4: once in five runs this ended 'leader_lost': the pause came after the leader had
+# reached its slot, it was left in OFFBOARD without setpoints, PX4's offboard-loss failsafe
+# took it to Hold and the service let it go; see tests/service/test_flight_commands.py)
 async def test_flight_with_bridge_state_events_commands_metrics(
     broker, tmp_path, subscriber
 ) -> None:
