@@ -1218,33 +1218,71 @@ class FormationService:
         touch when they fly closer than 2 r + margins (the paper's slots are 1.5 m apart,
         the tightest circle 0.75 m). The fleet's positions are spread about their centroid
         by the smallest factor k >= 1 that keeps the circles 2 d_coll + 0.2 m apart, and
-        moved ahead along the fleet's mean heading, so every aircraft flies on and outward
-        (an affine spread: no two paths cross) instead of turning back through the others.
+        moved by D = 2 r + margin along a direction u, so every aircraft flies outward
+        (an affine spread: no two straight paths cross, and none crosses another's circle)
+        instead of turning back through the others.
+
+        u is the fleet's mean heading when that keeps every circle, and every aircraft's
+        straight way to its circle, clear of the known obstacles; else the direction
+        nearest it (steps of 22.5 deg, then twice the shift) that does. (Station keeping at
+        their slots the fleet's mean heading can point anywhere, back across the obstacles
+        just passed: the rear aircraft of S1 then flew through o3 on its way to its circle,
+        with the autopilot's 2 m radius, in two of three separate-process runs.) If none
+        does, each circle too near an obstacle is moved radially out of it.
         """
         r = self._loiter_radius()
         if r is None or not present.any():
             return None
         idx = np.flatnonzero(present)
         m = np.mean(q[idx], axis=0)
-        u = np.array([np.mean(np.cos(psi[idx])), np.mean(np.sin(psi[idx]))])
-        nu = float(np.hypot(*u))
-        u = u / nu if nu > 1e-6 else np.array([1.0, 0.0])
+        u0 = np.array([np.mean(np.cos(psi[idx])), np.mean(np.sin(psi[idx]))])
+        nu = float(np.hypot(*u0))
+        a0 = math.atan2(u0[1], u0[0]) if nu > 1e-6 else 0.0
         rel = q - m[None, :]
-        margin = 2.0 * self.scenario.params.d_coll_u_m + 0.2
+        prm = self.scenario.params
+        margin = 2.0 * prm.d_coll_u_m + 0.2
         k = 1.0
         if idx.size > 1:
             d = np.hypot(*(q[idx][:, None, :] - q[idx][None, :, :]).transpose(2, 0, 1))
             d_min = float(np.min(d[np.triu_indices(idx.size, 1)]))
             k = max(1.0, (2.0 * r + margin) / max(d_min, 0.05))
-        centres: FloatArray = m[None, :] + k * rel + (2.0 * r + margin) * u[None, :]
-        # and every circle clear of the known obstacles: a centre too near one is moved
-        # radially out of it (with the autopilot's own radius, metres, a spread fleet's rear
-        # aircraft circled into the obstacle it had just passed)
         obs = self._obstacles()
+        shift = 2.0 * r + margin
+        # circle clearance as before; a way there keeps m_s plus a turn's bulge (r_min)
+        need_circle = obs.radius + r + prm.m_s_m + margin
+        need_path = obs.radius + prm.m_s_m + self.scenario.limits.r_min_m
+
+        def clear(c: FloatArray) -> bool:
+            if not obs.m:
+                return True
+            dc = np.hypot(*(c[idx][:, None, :] - obs.centre[None, :, :]).transpose(2, 0, 1))
+            if np.any(dc < need_circle[None, :]):
+                return False
+            # distance from each obstacle centre to each segment q_i -> c_i
+            a, b = q[idx][:, None, :], c[idx][:, None, :]
+            ab = b - a
+            t = np.sum((obs.centre[None, :, :] - a) * ab, axis=2) / np.maximum(
+                np.sum(ab * ab, axis=2), 1e-12
+            )
+            closest = a + np.clip(t, 0.0, 1.0)[..., None] * ab
+            dp = np.hypot(*(closest - obs.centre[None, :, :]).transpose(2, 0, 1))
+            return bool(np.all(dp >= need_path[None, :]))
+
+        base = m[None, :] + k * rel
+        steps = [0.0]
+        for j in range(1, 9):
+            steps += [j * math.pi / 8.0, -j * math.pi / 8.0]
+        for scale in (1.0, 2.0):
+            for da in steps[:-1]:  # (+180 and -180 deg are one direction)
+                u = np.array([math.cos(a0 + da), math.sin(a0 + da)])
+                centres: FloatArray = base + scale * shift * u[None, :]
+                if clear(centres):
+                    return centres
+        centres = base + shift * np.array([math.cos(a0), math.sin(a0)])[None, :]
         for _ in range(3):  # a move away from one obstacle may bring it near another
             moved = False
             for k_o in range(obs.m):
-                need = float(obs.radius[k_o]) + r + self.scenario.params.m_s_m + margin
+                need = float(need_circle[k_o])
                 d = centres - obs.centre[k_o][None, :]
                 dist = np.hypot(d[:, 0], d[:, 1])
                 near = dist < need

@@ -119,3 +119,52 @@ async def test_aircraft_on_one_endpoint_spelled_two_ways_share_one_socket() -> N
         await svc.run()
     assert len(opened) == 4 and len(set(opened)) == 4
     assert svc.slots[0].proxy.link is svc.slots[1].proxy.link
+
+
+def seg_dist(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    ab = b - a
+    t = float(np.clip(np.dot(p - a, ab) / max(float(np.dot(ab, ab)), 1e-12), 0.0, 1.0))
+    return float(np.hypot(*(a + t * ab - p)))
+
+
+def test_hand_back_circles_and_the_ways_to_them_keep_clear_of_obstacles() -> None:
+    """S1 at the hand-back as flown in a separate-process run (issue 4): station keeping at
+    their slots the fleet's mean heading points back south-west, across the obstacles just
+    passed. Spread ahead along it, uav4's way to its circle (the autopilot's own 2 m radius)
+    crossed o3, and it hit o3. Every circle, and every straight way from an aircraft to its
+    circle, must keep clear of every obstacle (m_s, plus r_min for the turn onto it); the
+    circles stay 2 r + 2 d_coll apart."""
+    svc = service()
+    for s in svc.slots:
+        s.loiter_radius_m = 2.0  # as the autopilot reported NAV_LOITER_RAD
+    q = np.array([[14.3, 16.0], [14.4, 13.0], [11.5, 17.3], [12.0, 12.9], [16.0, 17.0]])
+    compass = np.array([239.1, 242.1, 204.0, 231.3, 75.9])
+    psi = np.radians(90.0 - compass)
+    c = svc.loiter_centres(q, psi, np.ones(5, dtype=bool))
+    assert c is not None
+    prm = svc.scenario.params
+    obs = svc.scenario.obstacles
+    r = 2.0
+    for i in range(5):
+        for k in range(obs.m):
+            centre, radius = obs.centre[k], float(obs.radius[k])
+            assert np.hypot(*(c[i] - centre)) >= radius + r + prm.m_s_m, (i, k, c[i])
+            way = seg_dist(centre, q[i], c[i])
+            assert way >= radius + prm.m_s_m + svc.scenario.limits.r_min_m, (i, k, way)
+    d = np.hypot(*(c[:, None, :] - c[None, :, :]).transpose(2, 0, 1))
+    assert np.all(d[np.triu_indices(5, 1)] >= 2.0 * r + 2.0 * prm.d_coll_u_m)
+    # and not trivially far: each flies less than 15 m to its circle
+    assert np.all(np.hypot(*(c - q).T) < 15.0)
+
+
+def test_hand_back_spread_flies_on_along_the_heading_when_that_is_clear() -> None:
+    """In open air (no obstacle near) the circles lie ahead along the fleet's heading."""
+    svc = service()
+    for s in svc.slots:
+        s.loiter_radius_m = 2.0
+    q = np.array([[28.5, 31.5], [28.5, 28.5], [27.0, 31.5], [27.0, 28.5], [30.0, 30.0]])
+    psi = np.full(5, np.radians(45.0))
+    c = svc.loiter_centres(q, psi, np.ones(5, dtype=bool))
+    assert c is not None
+    ahead = (c - q) @ np.array([np.cos(psi[0]), np.sin(psi[0])])
+    assert np.all(ahead > 0.0), ahead

@@ -49,11 +49,6 @@ def stop(proc: subprocess.Popen[str]) -> tuple[str, str]:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=False,
-    reason="issue 4: in one full-suite run of seven an aircraft-aircraft contact happened at "
-    "t = 18 s, during the formation flight (the law's sensitivity over MAVLink)",
-)
 def test_separate_sim_and_service_processes_at_speed_5_arrive(tmp_path: Path) -> None:
     data = yaml.safe_load((ROOT / "missions/paper-fig8-obstacles.yaml").read_text())
     ports = free_udp_ports(len(data["aircraft"]))
@@ -107,6 +102,7 @@ def test_separate_sim_and_service_processes_at_speed_5_arrive(tmp_path: Path) ->
         finally:
             if fly.poll() is None:
                 stop(fly)
+        time.sleep(2.0)  # 10 s of the autopilots' own loiters after the hand-back
     finally:
         stop(sim)
     assert fly.returncode == 0, fly_out
@@ -122,9 +118,11 @@ def test_separate_sim_and_service_processes_at_speed_5_arrive(tmp_path: Path) ->
     # never a failsafe: the setpoint stream had no gap
     failsafes = [e for e in events if e.get("event") == "failsafe"]
     assert failsafes == [], failsafes
-    # no contact while the service flew them (up to its hand-back commands; what the
-    # autopilots' own loiters do afterwards is reported separately: the sim's default loiter
-    # radius, 2 m, is wider than the 1.5 m slot spacing)
+    # no contact while the service flew them, nor in the 10 s of loitering after its
+    # hand-back commands: the autopilots' own radius (the simulator's default 2 m, wider
+    # than the 1.5 m slot spacing) is read at start-up and the loiter circles, and the ways
+    # to them, are placed clear of each other and of the obstacles (issue 4: before, the
+    # rear aircraft flew through o3 on its way to its circle in two of three runs)
     handed_t = min(
         e["t"]
         for e in events
@@ -132,8 +130,9 @@ def test_separate_sim_and_service_processes_at_speed_5_arrive(tmp_path: Path) ->
         and e["text"].endswith("(command)")
         and e["text"].startswith("OFFBOARD ->")
     )
-    contacts = [e for e in events if e.get("event") == "collision" and e["t"] <= handed_t]
-    assert contacts == [], events
+    contacts = [e for e in events if e.get("event") == "collision"]
+    assert contacts == [], (handed_t, contacts)
+    assert max(s["t"] for s in states["uav1"]) > handed_t + 8.0  # the loiters were watched
     # ground truth: every aircraft came within r_goal (+ 5 cm of wire rounding) of its slot
     # while in OFFBOARD, then was handed back to a loiter by command
     sc = load_mission(mission).to_scenario()
