@@ -17,6 +17,7 @@ import math
 import re
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import fields as dc_fields
+from dataclasses import replace as dc_replace
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_args, get_origin, get_type_hints
 
@@ -35,6 +36,7 @@ from pydantic import (
 )
 
 from guidance.core.params import G0, LawParams, Limits, Method, NavMode, Plant
+from guidance.core.scaling import scale_params
 from guidance.core.scenario import Formation, Obstacles, Scenario, StartState
 from guidance.errors import MissionError
 from guidance.geo import compass_deg_to_enu_rad
@@ -127,6 +129,15 @@ class ObstacleSpec(_Model):
     id: Ident
     centre: Vec2
     radius: PositiveReal
+
+
+class ScaleSpec(_Model):
+    """The mission's scale against the paper's (guidance/core/scaling.py): the law's defaults,
+    tuned on the paper's toy aircraft, are carried over with every length times `length` and
+    every time times `time`. `params:` and `limits:` are in the mission's own units."""
+
+    length: PositiveReal = 1.0
+    time: PositiveReal = 1.0
 
 
 class LimitsSpec(_Model):
@@ -364,6 +375,7 @@ class Mission(_Model):
     altitude_m: Real = 50.0
     duration_s: Annotated[float, Strict(), AllowInfNan(False), Field(gt=0.0, le=86400.0)] = 40.0
     limits: LimitsSpec = Field(default_factory=LimitsSpec)
+    scale: ScaleSpec = Field(default_factory=ScaleSpec)
     params: dict[str, Any] = Field(default_factory=dict)
     link: LinkSpec = Field(default_factory=LinkSpec)
     on_leader_lost: Literal["new_leader", "loiter_all"] = "new_leader"
@@ -497,7 +509,7 @@ class Mission(_Model):
                 f"{1.0 / self.control_rate_hz:g} s, got {self.sim.physics_dt_s}",
             )
         try:
-            LawParams(**self.params, nav_mode=self.navigation)
+            self.law_params()
         except ValueError as exc:
             m = _LAWPARAMS_FIELD.search(str(exc))
             raise _FieldError(["params", m.group(1)] if m else ["params"], str(exc)) from None
@@ -522,9 +534,15 @@ class Mission(_Model):
         raise KeyError(aircraft_id)
 
     def law_params(self, navigation: NavMode | None = None) -> LawParams:
-        """The mission's LawParams: defaults, the `params:` overrides, the navigation mode."""
+        """The mission's LawParams: the defaults carried to the mission's `scale:`, then the
+        `params:` overrides (as written, in the mission's units), the navigation mode."""
         nav = navigation if navigation is not None else self.navigation
-        return LawParams(**self.params, nav_mode=nav)
+        if self.scale.length == 1.0 and self.scale.time == 1.0:
+            return LawParams(**self.params, nav_mode=nav)
+        base = scale_params(LawParams(nav_mode=nav), self.scale.length, self.scale.time)
+        given = dict(self.params)
+        given["extra"] = {**base.extra, **given.get("extra", {})}
+        return dc_replace(base, **given)
 
     def obstacle_ids(self) -> list[str]:
         """Ids of the obstacles the service knows (not the simulator's extra ones)."""

@@ -406,3 +406,34 @@ def test_mission_from_dict_and_model_is_frozen() -> None:
     with pytest.raises(MissionError) as info:
         mission_from_dict(data, "inline")
     assert info.value.field == "aircraft[0].system_id" and info.value.path == "inline"
+
+
+def test_scale_carries_the_defaults_and_params_stay_as_written(tmp_path: Path) -> None:
+    path = variant(
+        tmp_path,
+        "params:                          # any field of guidance.core.params.LawParams\n",
+        "scale: {length: 10.0, time: 2.0}\nparams:\n  r_goal_m: 3.0\n  extra: {e1_hold_s: 0.5}\n",
+    )
+    p = load_mission(path).law_params()
+    d = LawParams()
+    assert p.rho0_m == 10.0 * d.rho0_m and p.v_ref_m_s == 5.0 * d.v_ref_m_s
+    assert p.c1_gamma == d.c1_gamma / 4.0 and p.b0_bar == d.b0_bar * 25.0
+    # overrides are in the mission's own units, not scaled: r_goal, and the file's delta 0.45
+    assert p.r_goal_m == 3.0 and p.delta == 0.45
+    assert p.extra["e1_hold_s"] == 0.5 and p.extra["frozen_look_m"] == 25.0
+
+
+@pytest.mark.parametrize(
+    ("new", "field", "words"),
+    [
+        ("scale: {length: 0.0}\nparams:\n", "scale.length", "greater than 0"),
+        ("scale: {length: 2.0, tme: 1.0}\nparams:\n", "scale.tme", "no key"),
+        ("scale: {length: 2.0, time: -1}\nparams:\n", "scale.time", "greater than 0"),
+        ("scale: {length: '2'}\nparams:\n", "scale.length", "number"),
+    ],
+)
+def test_bad_scale_is_refused(tmp_path: Path, new: str, field: str, words: str) -> None:
+    params = "params:                          # any field of guidance.core.params.LawParams\n"
+    err = refused(variant(tmp_path, params, new))
+    assert err.field == field
+    assert words in err.expected

@@ -9,7 +9,10 @@ import numpy as np
 import pytest
 
 from guidance.core.params import G0, NavMode, Plant
+from guidance.core.scaling import scale_params
+from guidance.metrics import compute_metrics
 from guidance.mission import load_mission
+from guidance.simulate import simulate
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 
@@ -76,8 +79,13 @@ SLOTS = [(13.5, 16.5), (13.5, 13.5), (12.0, 16.5), (12.0, 13.5), (15.0, 15.0)]
 STARTS = [(-0.5, 2.5), (-2.5, -0.5), (-2.0, 3.0), (-4.0, -2.5), (0.0, 0.0)]
 
 
-def test_one_file_per_scenario_and_nothing_else() -> None:
-    assert sorted(p.stem for p in MISSIONS.glob("*.yaml")) == sorted(SPEC)
+# real-scale missions: (the paper mission they scale, length scale, time scale)
+REAL_SCALE = {"sitl-fig8-obstacles": ("paper-fig8-obstacles", 120.0, 20.0)}
+
+
+def test_one_file_per_scenario_the_real_scale_ones_and_nothing_else() -> None:
+    assert sorted(p.stem for p in MISSIONS.glob("paper-*.yaml")) == sorted(SPEC)
+    assert sorted(p.stem for p in MISSIONS.glob("*.yaml")) == sorted([*SPEC, *REAL_SCALE])
 
 
 @pytest.mark.parametrize("name", sorted(SPEC))
@@ -141,3 +149,35 @@ def test_geometry_claims_of_the_spec_hold_for_the_files() -> None:
     assert _limit_gap(s6[0], s6[2], m_s) == pytest.approx(1.3, abs=2e-3)
     saddle = SPEC["paper-fig10-saddle"][2][0]
     assert saddle[0] == saddle[1]  # exactly on the leader's 45-degree course
+
+
+@pytest.mark.parametrize("name", sorted(REAL_SCALE))
+def test_real_scale_mission_is_its_paper_mission_scaled(name: str) -> None:
+    paper, length, time = REAL_SCALE[name]
+    m = load_mission(MISSIONS / f"{name}.yaml")
+    sc, toy = m.to_scenario(), load_mission(MISSIONS / f"{paper}.yaml").to_scenario()
+    assert (m.scale.length, m.scale.time) == (length, time)
+    assert sc.formation.adjacency.tolist() == toy.formation.adjacency.tolist()
+    assert np.allclose(sc.formation.goals, toy.formation.goals * length)
+    assert np.allclose(sc.obstacles.centre, toy.obstacles.centre * length)
+    assert np.allclose(sc.obstacles.radius, toy.obstacles.radius * length)
+    assert np.allclose(sc.start.q, toy.start.q * length)
+    assert np.allclose(sc.start.v, toy.start.v * length / time)
+    assert sc.params == scale_params(toy.params, length, time)
+    # the airframe's own limits: a turn no tighter than a real small fixed-wing's
+    assert sc.limits.n_max_m_s2 <= 2.0 * G0 and sc.limits.v_min_m_s >= 8.0
+    assert sc.limits.r_min_m == pytest.approx(sc.limits.v_max_m_s**2 / sc.limits.n_max_m_s2, 0.01)
+
+
+@pytest.mark.parametrize("name", sorted(REAL_SCALE))
+def test_real_scale_mission_meets_its_scenario_acceptance_offline(name: str) -> None:
+    # S1's acceptance (spec section 6) in the mission's units: arrive by 15 s x T, clearance
+    # >= m_s and separation >= d_coll (both scaled), no collision
+    _, length, time = REAL_SCALE[name]
+    sc = load_mission(MISSIONS / f"{name}.yaml").to_scenario()
+    metrics = compute_metrics(sc, simulate(sc))
+    arrivals = list(metrics["arrival_s"].values())
+    assert all(t is not None and t <= 15.0 * time for t in arrivals), arrivals
+    assert metrics["collisions"] == 0
+    assert metrics["min_clearance_m"] >= sc.params.m_s_m == pytest.approx(0.25 * length)
+    assert metrics["min_separation_m"] >= sc.params.d_coll_u_m == pytest.approx(0.2 * length)
