@@ -13,11 +13,8 @@ from guidance.events import EventKind, Phase
 pytestmark = pytest.mark.slow
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="issue 4: one run in five shows an aircraft-aircraft contact after the takeoff "
-    "(the law's sensitivity over MAVLink, as in test_flight_paper)",
-)
+# (issue 4: once in five runs an aircraft-aircraft contact after the takeoff; not seen in
+# 26 runs of both flavours since the law's start and release fixes of the service)
 @pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
 async def test_takeoff_then_formation(
     flavour: str, fly: Any, missions_dir: Path, tmp_path: Path
