@@ -105,3 +105,54 @@ def test_law_clock_starts_at_the_release_of_aircraft_held_at_their_start() -> No
     lead = svc.formation.leader
     anchor = svc.law.state.gamma_anchor
     assert math.dist(anchor, start[lead]) < 0.02, (anchor, start[lead])
+
+
+def test_fleet_clock_runs_on_when_the_reference_aircraft_is_lost() -> None:
+    """Real aircraft boot at different times: their time_boot_ms differ by minutes. The
+    mission time and the tick schedule run on the fleet clock, which must not jump when the
+    aircraft it is read from (the first one heard) is lost and another takes over."""
+    import time
+    from pathlib import Path
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from guidance.events import Phase
+    from guidance.mavlink.vehicle import VehicleProxy
+    from guidance.mission import load_mission
+    from guidance.service import FormationService, ServiceConfig, Slot
+
+    root = Path(__file__).resolve().parents[2]
+    cfg = ServiceConfig.from_mission(load_mission(root / "missions/paper-fig7-formation.yaml"))
+    svc = FormationService(cfg)
+    enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    dec = mavlink.MAVLink(None)
+    handlers = []
+
+    class Wire:
+        def add_handler(self, system_id: int, handler: object) -> None:
+            handlers.append(handler)
+
+        def send(self, msg: object, system_id: int | None = None) -> None:
+            pass
+
+    boot_ms = [5_000, 185_000, 65_000, 9_000, 400_000]  # booted minutes apart
+    for k, a in enumerate(cfg.aircraft):
+        svc.slots.append(
+            Slot(k, a, VehicleProxy(Wire(), a.system_id), phase=Phase.FORMATION)  # type: ignore[arg-type]
+        )
+
+    def feed(dt_ms: int) -> None:
+        for k, h in enumerate(handlers):
+            msg = mavlink.MAVLink_global_position_int_message(
+                boot_ms[k] + dt_ms, 473977420, 85455940, 538_000, 50_000, 250, 0, 0, 0
+            )
+            (m,) = dec.parse_buffer(msg.pack(enc))
+            h(m)  # type: ignore[operator]
+
+    feed(0)
+    t_a = svc._fleet_time(time.monotonic())
+    assert t_a is not None and t_a == pytest.approx(5.0, abs=0.05)  # the first one's clock
+    feed(200)
+    svc.slots[0].phase = Phase.LOST  # the reference aircraft is lost
+    t_b = svc._fleet_time(time.monotonic())
+    assert t_b is not None and t_b == pytest.approx(t_a + 0.2, abs=0.05)  # no jump of minutes
