@@ -27,11 +27,9 @@ async def wait_for(cond: Any, timeout_s: float = 60.0, step_s: float = 0.02) -> 
         await asyncio.sleep(step_s)
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="issue 4: under loss and latency an aircraft-aircraft contact happens in about one "
-    "run in four (route choices sensitive to cm-level observation noise)",
-)
+# (issue 4: an aircraft-aircraft contact in about one run in four, the law's route choices
+# flipping on cm-level observation noise; 19 of 19 runs without since the core's noise
+# robustness work and the service's start and release fixes)
 async def test_lossy_late_links_obstacle_mission_completes_without_collision(fly: Any) -> None:
     """S1 with 10 % loss and 50 +- 20 ms latency (simulated time) on every link, both ways."""
     seen: dict[str, Any] = {}
