@@ -199,7 +199,8 @@ class Slot:
     lost_count: int = 0
     heading_cmd: float = math.nan
     speed_cmd: float = math.nan
-    task: asyncio.Task[None] | None = None
+    task: asyncio.Task[None] | None = None  # its start-up step (`_all`)
+    rejoin: asyncio.Task[None] | None = None  # a re-entry (link back, resume): one at a time
     error: BaseException | None = None
     guided_since_wall: float | None = None
     guided_confirmed: bool = False  # a heartbeat since the switch showed the guided mode
@@ -904,16 +905,18 @@ class FormationService:
                 self._start_slot_task(s, self._rejoin(s), f"rejoin-{s.cfg.id}")
 
     def _cancel_slot_task(self, s: Slot) -> None:
-        if s.task is not None and not s.task.done():
-            s.task.cancel()
+        """Cancel the slot's re-entry, if one is under way (never its start-up step: that
+        one's failure is the start-up's, reported by `_all`)."""
+        if s.rejoin is not None and not s.rejoin.done():
+            s.rejoin.cancel()
 
     def _start_slot_task(self, s: Slot, coro: Any, name: str) -> None:
-        """The slot's one background task (a re-entry): any earlier one is cancelled first,
-        so two re-entries never run at once and none outlives the decision that replaced it
-        (a stale one failing late set a let-go aircraft LOST, then re-entered it)."""
+        """The slot's one re-entry task: any earlier one is cancelled first, so two
+        re-entries never run at once and none outlives the decision that replaced it (a
+        stale one failing late set a let-go aircraft LOST, then re-entered it)."""
         self._cancel_slot_task(s)
-        s.task = asyncio.create_task(coro, name=name)
-        s.task.add_done_callback(_log_task_error)
+        s.rejoin = asyncio.create_task(coro, name=name)
+        s.rejoin.add_done_callback(_log_task_error)
 
     # A heartbeat this much vehicle time after the switch's ACK that does not show the guided
     # mode is the autopilot's own decision, even before one confirmed the switch (one sent
@@ -1580,6 +1583,7 @@ class FormationService:
         for s in self.slots:
             if s.task is not None and not s.task.done():
                 s.task.cancel()
+            self._cancel_slot_task(s)
         if not todo:
             return
         tasks = {asyncio.create_task(one(s), name=f"hand-back-{s.cfg.id}"): s for s in todo}
