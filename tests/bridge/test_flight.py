@@ -189,11 +189,9 @@ async def test_flight_with_bridge_state_events_commands_metrics(
     assert outcome.result.reason == "aborted"
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="issue 4/5: in one full-suite run of six the tick rate during the outage fell to "
-    "73 % of nominal (25 % allowed) with the 2 cores busy restarting the broker",
-)
+# (issue 4: once in a full-suite run of six the tick rate during the outage was 73 % of
+# nominal. Load, not a stall: in asyncio debug mode no callback took 25 ms or more during
+# an outage, and 11 of 11 runs passed since, the bridge connecting in an executor thread)
 async def test_broker_killed_mid_flight(own_broker, tmp_path, subscriber) -> None:
     if own_broker.kind != "mosquitto":
         pytest.skip("amqtt keeps no subscriber sessions across a restart; needs mosquitto")
