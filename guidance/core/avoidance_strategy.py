@@ -396,7 +396,14 @@ def candidates(
         bounds[g, 1] = ob
         dist_m = np.minimum(np.maximum(_norm(gap.mid - qa[g]), 0.0), dr_max_m)
         p[g] = width[g] / TWO_PI * np.exp(-delta * (dr_max_m - dist_m))
-        subgoal[g] = gap.mid + subgoal_margin_m * gap.normal
+        # robustness departure: the sub-goal lies beyond the gap on the goal's side (normal
+        # oriented along psi_ref), not on the side away from q: the latter flips when the
+        # aircraft crosses the gap line, and put the sub-goal back behind it (S6 under
+        # noise: uav3 circling in row 2's gap for seconds, the passed gap still its passage)
+        pr = psi_ref[air[g]]
+        toward = gap.normal[:, 0] * np.cos(pr) + gap.normal[:, 1] * np.sin(pr) >= 0.0
+        n_goal = np.where(toward[:, None], gap.normal, -gap.normal)
+        subgoal[g] = gap.mid + subgoal_margin_m * n_goal
         to_sub = gap.mid - qa[g]
         direction[g] = np.arctan2(to_sub[:, 1], to_sub[:, 0])
     op = _nz(~is_gap)
@@ -656,6 +663,9 @@ def _candidates_small(
             dm0, dm1 = mid0 - q0, mid1 - q1
             dist_m = min(max(math.sqrt(dm0 * dm0 + dm1 * dm1), 0.0), dr_max_m)
             expo[r] = -delta * (dr_max_m - dist_m)
+            # the sub-goal on the goal's side of the gap: see `candidates`
+            if n0 * math.cos(pr[air[r]]) + n1 * math.sin(pr[air[r]]) < 0.0:
+                n0, n1 = -n0, -n1
             subgoal[r] = (mid0 + subgoal_margin_m * n0, mid1 + subgoal_margin_m * n1)
             direction[r] = ang[n_g + k_g]
         if deferred:  # many obstacles: dead_end's own (culled) search, the same arithmetic

@@ -829,6 +829,22 @@ class GuidanceLaw:
                 # gives way to the one hemmed in by obstacles
                 pf_i, pf_j = p_f[ii], p_f[jj]
                 share = np.where(ctrl[jj], (pf_i + 1e-3) / (pf_i + pf_j + 2e-3), 1.0)
+                if prm.sep_overtake:
+                    # robustness extension: the overtaking aircraft gives way (the rules of
+                    # the air). i in the rear sector of j (within 60 deg of j's tail) on a
+                    # course within 60 deg of j's takes all of the correction, j none. Shared,
+                    # the one ahead was pushed sideways too: in S4 uav4, catching uav2 up at
+                    # the mouth of the gap, pushed it into obstacle 1's barrier, which turned
+                    # it back out (with 2 cm + 1 deg of noise, 4 of 16 seeds; none with this)
+                    pi_, pj_ = p[ii], p[jj]
+                    vi, vj = np.maximum(v[ii], 1e-9), np.maximum(v[jj], 1e-9)
+                    zq = np.sqrt(np.sum(duv * duv, axis=1))
+                    par = np.sum(pi_ * pj_, axis=1) >= 0.5 * vi * vj
+                    behind = -np.sum(duv * pj_, axis=1) >= 0.5 * zq * vj  # i in j's rear sector
+                    ahead = np.sum(duv * pi_, axis=1) >= 0.5 * zq * vi  # j in i's rear sector
+                    both = ctrl[jj] & par
+                    share = np.where(both & behind & ~ahead, 1.0, share)
+                    share = np.where(both & ahead & ~behind, 0.0, share)
                 # robustness extension: a pass side per pair with hysteresis, between two
                 # aircraft under control (separation.separation_accel_sided), so cm of noise
                 # in the predicted miss cannot reverse the push from tick to tick. Not with a

@@ -130,6 +130,9 @@ class LawParams:
     # ~1 deg headings: a few cm). False: the plain m/|m| push.
     sep_latch: bool = True
     sep_deadband_m: float = 0.1
+    # E4 right of way (robustness extension): the overtaking aircraft takes the whole
+    # correction (formation_law, E4 share; S4's in-trail followers at the gap)
+    sep_overtake: bool = True
     # E5 (extension, ltm-apf FW only): pure pursuit of the slot within this distance once the
     # reference has stopped (D22 capture); 0 disables (formation_law, FW kinematics)
     capture_r_m: float = 1.5

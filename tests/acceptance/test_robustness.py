@@ -16,17 +16,17 @@ from paper_flights import LTM_CASES, NOISE_SETTINGS, acceptance_failures, fly_no
 
 SEEDS = (0, 1, 2, 3)
 
-# Not robust yet (measured, bench/RESULTS.md): these still miss their acceptance in some
-# seeds. S4 with heading noise: an E4 push from uav4 at the mouth of the gap sends uav2 into
-# obstacle 1's barrier, which turns it back out (a stall, an LM escape, arrival at 16-17 s).
-# S6: an E4 push sends a follower toward row 2's right obstacle (clearance 0.02-0.2 m), or a
-# follower arrives at 15.6 s. Handing the push that points into an obstacle to the other
-# aircraft, or dropping it, helped one and hurt the other and the Monte Carlo (RESULTS.md).
-# S0-fw with heading noise: the FW setpoint is the observed heading plus the law's turn, so
-# 1 deg of heading noise goes straight into the command, and e_F / e_T(8 s) reach 0.10-0.12 m
-# against 0.10 m in 7 of 16 seeds (these four seeds happen to pass: it is marked all the same).
+# Not robust yet (measured over 16 seeds, bench/RESULTS.md): S6 misses its acceptance in
+# about 5 of 16 seeds with either setting: an E4 push from a neighbour opposes uav2's right
+# turn round row 2's right obstacle, which it is heading straight at (clearance 0.05-0.23 m
+# against 0.25 m), or the leader arrives at 15.2-15.5 s. Dropping, or handing to the other
+# aircraft, the part of an E4 push that points into an obstacle did not help it and cost the
+# Monte Carlo aircraft contacts (RESULTS.md). S0-fw with heading noise: the FW setpoint is
+# the observed heading plus the law's turn, so 1 deg of heading noise goes straight into the
+# command, and e_F / e_T(8 s) reach 0.10-0.12 m against 0.10 m in 7 of 16 seeds (these four
+# seeds happen to pass: it is marked all the same).
 # Non-strict: they fly and assert everything on every run; an XPASS shows in the report.
-NOT_ROBUST = {("S0-fw", "wire"), ("S4", "wire"), ("S6", "pos2cm"), ("S6", "wire")}
+NOT_ROBUST = {("S0-fw", "wire"), ("S6", "pos2cm"), ("S6", "wire")}
 
 
 def _params() -> list[object]:
