@@ -53,7 +53,10 @@ async def test_online_path_matches_offline(mission: str, fly: Any, missions_dir:
     offline = simulate(scenario)
     flight = await fly(mission, "px4")
     online = flight.result.trajectory
-    assert online.t[0] < 0.1  # the recorded flight starts with the law
+    # the recorded flight starts with the law's first tick: at its t = 0, or as late after
+    # the aircraft's release (t = 0 then) as a stall held up the OFFBOARD acknowledgement
+    # (seen: 0.37 s of vehicle time, 120 ms of wall time on a loaded machine)
+    assert online.t[0] < 0.5
     # the law's t = 0 is when the aircraft left their frozen start (the simulator's clock,
     # which is the vehicles' time_boot_ms): within a control period
     released = [e.t for e in flight.sim.events if e.kind == "unfrozen"]
