@@ -359,6 +359,7 @@ class FormationService:
         self._stop_reason = "stopped"
         self._paused = False
         self._restart_due = False  # a resume: the law restarts at its first controlled tick
+        self._held_at_start: set[int] = set()  # see `_late_release`
         self._arrived = np.zeros(self.n, dtype=bool)
         self._samples: list[
             tuple[float, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
@@ -707,6 +708,38 @@ class FormationService:
         self.t0_vehicle_s = t0
         self.law = Law(self.config, self.formation, q0, 0.0)
         self.t_s = 0.0 if now is None else now - t0
+        # aircraft still held now: released by this tick's setpoints (see `_late_release`)
+        self._held_at_start = {
+            s.index
+            for s in self.slots
+            if s.proxy.state is not None and s.proxy.state.held and s.phase is Phase.FORMATION
+        }
+
+    def _late_release(self) -> None:
+        """Aircraft held at the law's start that all left their start later than t = 0: t = 0
+        moves on to the earliest of those releases (the mission time then waits, `t_s` never
+        steps back, until the vehicles' clock has caught up), so the navigation point does
+        not run ahead of aircraft still held. (The simulator shares the service's event
+        loop: after a stall it ran its catch-up physics before it read the first setpoint,
+        and released the aircraft 0.09 s after the law's first tick.)"""
+        if not self._held_at_start or self.t0_vehicle_s is None:
+            return
+        times = []
+        for i in self._held_at_start:
+            s = self.slots[i]
+            rel, off = s.proxy.release, self._clock_offsets.get(i)
+            if rel is None or off is None or rel[0] - off[0] < self.t0_vehicle_s - 1e-3:
+                if self.t_s < 1.0 and s.phase is Phase.FORMATION:
+                    return  # not yet moved off its start: wait for it (up to 1 s)
+                continue
+            times.append(rel[0] - off[0])
+        self._held_at_start = set()
+        if times and min(times) > self.t0_vehicle_s:
+            log.info(
+                "aircraft released %.3f s after the law's t = 0: t = 0 moved on to it",
+                min(times) - self.t0_vehicle_s,
+            )
+            self.t0_vehicle_s = min(times)
 
     def _ref_slot(self) -> Slot:
         for s in self.slots:
@@ -1031,6 +1064,7 @@ class FormationService:
         if self.law is None:
             self._publish(q, psi, v)
             return None
+        self._late_release()
         self.t_s = max(self.t_s, self._mission_time(wall))
         present = np.array([s.phase in (Phase.FORMATION, Phase.ARRIVED) for s in self.slots])
         active = present & ok

@@ -156,3 +156,62 @@ def test_fleet_clock_runs_on_when_the_reference_aircraft_is_lost() -> None:
     svc.slots[0].phase = Phase.LOST  # the reference aircraft is lost
     t_b = svc._fleet_time(time.monotonic())
     assert t_b is not None and t_b == pytest.approx(t_a + 0.2, abs=0.05)  # no jump of minutes
+
+
+def test_law_clock_moves_on_to_a_release_after_the_first_tick() -> None:
+    """The other way round: held at the law's first tick and released 0.09 s after it (the
+    in-process simulator ran its catch-up physics before it read that tick's setpoint). The
+    law's t = 0 moves on to the release; the mission time never steps back (it waits)."""
+    import time
+    from pathlib import Path
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from guidance.events import Phase
+    from guidance.mavlink.vehicle import VehicleProxy
+    from guidance.mission import load_mission
+    from guidance.service import FormationService, ServiceConfig, Slot
+
+    root = Path(__file__).resolve().parents[2]
+    cfg = ServiceConfig.from_mission(load_mission(root / "missions/paper-fig7-formation.yaml"))
+    svc = FormationService(cfg)
+    enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    dec = mavlink.MAVLink(None)
+    handlers = []
+
+    class Wire:
+        def add_handler(self, system_id: int, handler: object) -> None:
+            handlers.append(handler)
+
+        def send(self, msg: object, system_id: int | None = None) -> None:
+            pass
+
+    start = svc.scenario.start.q
+
+    def feed(k: int, tb: int, y_off: float) -> None:
+        lat, lon = svc.frame.to_geodetic(float(start[k, 0]), float(start[k, 1]) + y_off)
+        msg = mavlink.MAVLink_global_position_int_message(
+            tb, round(float(lat) * 1e7), round(float(lon) * 1e7), 538_000, 50_000, 250, 0, 0, 0
+        )
+        (m,) = dec.parse_buffer(msg.pack(enc))
+        handlers[k](m)  # type: ignore[operator]
+
+    for k, a in enumerate(cfg.aircraft):
+        svc.slots.append(
+            Slot(k, a, VehicleProxy(Wire(), a.system_id), phase=Phase.FORMATION)  # type: ignore[arg-type]
+        )
+        for tb in (2000, 2025, 2050):
+            feed(k, tb, 0.0)
+    wall = time.monotonic()
+    q, _, _, _ = svc._fleet_arrays(wall, count=False)
+    svc._start_law(q, wall)
+    t0 = svc.t0_vehicle_s
+    assert t0 is not None and t0 == pytest.approx(2.05, abs=0.01)
+    svc._late_release()
+    assert svc.t0_vehicle_s == t0  # still held: nothing to move yet
+    for k in range(len(cfg.aircraft)):  # released at t0 + 0.09 s, moving north at 2.5 m/s
+        for tb in (2075, 2100, 2125):
+            feed(k, tb, 0.0 if tb / 1000.0 <= t0 + 0.09 else 2.5 * (tb / 1000.0 - t0 - 0.09))
+        feed(k, 2150, 2.5 * (2.150 - t0 - 0.09))
+    svc._late_release()
+    assert svc.t0_vehicle_s == pytest.approx(t0 + 0.09, abs=0.006)
