@@ -72,6 +72,7 @@ DIMENSIONS: dict[str, tuple[int, int]] = {
     "sep_tau_s": (0, 1),
     "sep_latch": (0, 0),
     "sep_deadband_m": (1, 0),
+    "sep_overtake": (0, 0),
     "capture_r_m": (1, 0),
     "e1_keep_side": (0, 0),
     "extra": (0, 0),  # per key, below
