@@ -928,15 +928,24 @@ class GuidanceLaw:
             lead_h = self.control_dt_s / self._heading_gain
             if gamma_stopped:
                 straight = ctrl & ~episode & ~repelled
-                # robustness extension (ltm-apf): arrival is entering the r_goal disc, so
-                # a slot is out of reach of a full turn only if that turn's circle passes
-                # more than r_goal from it; the bare test (the slot inside the circle) made
-                # fly-straight and turn-in alternate round a slot 0.9-1 m away, an orbit
-                # that 2 cm of noise found in S6 (uav4 arriving at 25 s, not 8.5 s)
-                reach = prm.r_goal_m if ltm_apf and prm.capture_r_m > 0.0 else 0.0
-                straight &= unreachable_by_turning(q, psi, v_eff, goals, lim, (c, s), reach)
-                n_psi = np.where(straight, 0.0, n_psi)
                 cap_r = prm.capture_r_m
+                bare = unreachable_by_turning(q, psi, v_eff, goals, lim, (c, s))
+                if ltm_apf and cap_r > 0.0:
+                    # robustness extension (ltm-apf): where E5 will pursue (below), arrival is
+                    # entering the r_goal disc at up to the full turn rate, so the slot is out
+                    # of reach only if that turn's circle passes more than r_goal from it; the
+                    # bare test (the slot inside the circle) made fly-straight and turn-in
+                    # alternate round a slot 0.9-1 m away, an orbit that 2 cm of noise found
+                    # in S6 (uav4 arriving at 25 s, not 8.5 s). Where E5 does not pursue, the
+                    # PD law's gentler turn keeps the bare test (its orbit at 0.55 m)
+                    can_pursue = ~separating & (dist_goal < cap_r)
+                    if np.count_nonzero(can_pursue):
+                        wide = unreachable_by_turning(
+                            q, psi, v_eff, goals, lim, (c, s), prm.r_goal_m
+                        )
+                        bare = np.where(can_pursue, wide, bare)
+                straight &= bare
+                n_psi = np.where(straight, 0.0, n_psi)
                 if ltm_apf and cap_r > 0.0:
                     # E5 (extension beyond the paper and the spec): pure pursuit of the slot at
                     # up to the full turn rate once within capture_r of it, clear of obstacles,
