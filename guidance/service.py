@@ -296,6 +296,11 @@ class Law:
     def gamma(self) -> FloatArray:
         return self.q_gamma
 
+    def gamma_at(self, t: float) -> FloatArray:
+        """q_gamma at mission time t (D5): a sample of the truth is compared with the
+        navigation point of its own time, not of the tick's (ahead of it by a stall)."""
+        return np.asarray(self.impl.gamma(self.state, t)[0], dtype=np.float64)
+
     @property
     def arrival_t(self) -> FloatArray:
         return np.asarray(self.state.arrival_t, dtype=np.float64)
@@ -1377,7 +1382,7 @@ class FormationService:
                     # with it was off by 2.5 m/s x the stall: 0.3-0.7 m after a 40-100 ms
                     # stall at 3x, most of the offline-online spread once measured)
                     t = float(truth[3]) - self.t0_vehicle_s
-        gamma = self.law.gamma() if self.law is not None else np.full(2, np.nan)
+        gamma = self.law.gamma_at(t) if self.law is not None else np.full(2, np.nan)
         sample = (t, q.copy(), psi.copy(), v.copy(), heading, speed, gamma)
         if self._samples and sample[0] <= self._samples[-1][0]:
             return  # the clock did not advance (no new telemetry): not a new sample

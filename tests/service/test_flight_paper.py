@@ -67,28 +67,20 @@ CASES = {
     "S6": ("paper-fig13-multi-obstacle.yaml", {"arrive_by": 15.0, "c_min": M_S, "s_min": D_COLL}),
 }
 
-# Known defect (issue 4, open): over MAVLink the law's route choices are sensitive to
-# centimetre-level and timing differences in what it sees (telemetry resolution ~1 cm, one
-# telemetry period of age, the event loop's jitter at 3x), so these flights pass in some runs
-# and fail in others: S4 (uav4 takes the far side of obstacle 2 at the gap: the E4 push
-# direction of the pair uav4-uav2 reverses with a 1-4 cm predicted miss; offline S4 with 2 cm
-# of position noise fails 3 of 6 seeds too), S1 (the last aircraft circles its slot,
-# arriving at 15.2-18.9 s against 15 s, in both flavours), S6-px4 (clearance 0.13-0.17 m
-# against 0.25 m), S0-px4 (tracking error at 8 s 0.113 m against 0.10 m once: the start
-# offset noted in test_offline_vs_online). They still fly and assert everything on every run
-# (the report shows XFAIL / XPASS); they do not gate the build until the law is robust.
+# Known defect (issue 4, open): two cases still depend on centimetre-level differences in
+# what the law sees over the wire, so they pass in most runs and fail in others (measured
+# after the robustness work of 2026-12-12, ~20 runs each): S6-px4 (2-3 runs in 10: the E4
+# push of a neighbour sends uav1/uav2 toward row 2's obstacle while it must turn the other
+# way; clearance 0.04-0.25 m against 0.25 m; offline with 2 cm + 1 deg noise S6 meets the
+# acceptance in 11 of 16 seeds) and S4-px4 (1-2 runs in 10: e_F(8 s) 1.0-2.8 m against
+# 0.5 m, a follower re-forming late behind the gap; PX4's setpoint-ahead interface answers
+# a heading change later than ArduPlane's heading command). They still fly and assert
+# everything on every run (the report shows XFAIL / XPASS); they do not gate the build.
 FLAKY_ONLINE = pytest.mark.xfail(
     strict=False,
-    reason="issue 4: route choice over MAVLink flips with cm-level observation noise",
+    reason="issue 4: S4/S6 in PX4 offboard still flip route with cm-level observation noise",
 )
-UNSTABLE = {
-    ("S0", "px4"),
-    ("S1", "px4"),
-    ("S1", "ardupilot"),
-    ("S4", "px4"),
-    ("S4", "ardupilot"),
-    ("S6", "px4"),
-}
+UNSTABLE = {("S4", "px4"), ("S6", "px4")}
 PARAMS = [
     pytest.param(
         sid,
@@ -131,3 +123,16 @@ async def test_paper_mission_meets_offline_acceptance(sid: str, flavour: str, fl
     allowed = {"LOITER", "GUIDED"} if flavour == "ardupilot" else {"LOITER"}
     assert set(flight.truth_modes.values()) <= allowed, flight.truth_modes
     assert flight.result.stats.ticks > 0
+    # each truth sample is paired with the navigation point of its own time (D5: q_gamma
+    # moves at v_ref until it stops), not the tick's, which runs ahead of the truth by a stall
+    tr = flight.result.trajectory
+    v_ref = flight.config.scenario.params.v_ref_m_s
+    step = np.hypot(*np.diff(tr.gamma, axis=0).T)
+    target = flight.config.scenario.formation.target
+    reached = np.all(tr.gamma[1:] == target, axis=1)  # the step that stops it is shorter
+    moving = (step > 0.0) & np.isfinite(step) & ~reached & (tr.t[:-1] >= 0.0)  # from t = 0
+    assert moving.sum() > 10
+    dt = np.diff(tr.t)[moving]
+    assert np.allclose(step[moving], v_ref * dt, rtol=1e-9, atol=1e-9), np.max(
+        np.abs(step[moving] - v_ref * dt)
+    )
