@@ -62,6 +62,7 @@ from guidance.core.kinematics import (
 )
 from guidance.core.light_transmission import (
     DENSE_PAIR_LIMIT,
+    SMALL_PAIR_LIMIT,
     Pairs,
     filter_transmission,
     light_transmission,
@@ -69,7 +70,13 @@ from guidance.core.light_transmission import (
     near_pairs,
 )
 from guidance.core.params import LawParams, Limits, Method, NavMode, Plant
-from guidance.core.potential_fields import barrier_force, bump_s, unit_normals
+from guidance.core.potential_fields import (
+    S_EFF_MIN_M,
+    barrier_force,
+    bump_s,
+    phi_scalar,
+    unit_normals,
+)
 from guidance.core.scenario import Formation, Obstacles
 
 
@@ -86,6 +93,9 @@ _NO_PAIRS = Pairs(
     np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros((0, 2)), np.zeros(0)
 )
 _SMALL_PAIRS_N = 8  # _inter_pairs: up to this many aircraft, plain Python floats
+# fw_command: up to this many aircraft in plain floats (at N = 5 numpy's ~1 us per call on
+# tiny arrays, not arithmetic, is the cost of a tick: bench/bench_tick.py)
+_SMALL_FLEET_N = 16
 U_ABS_MAX = 1e6  # m/s^2: a finite ceiling on u before the saturations (spec 1.4 numerics)
 
 
@@ -218,6 +228,348 @@ def unreachable_by_turning(
         inner = np.maximum(r_turn - reach_m, 0.0)
         return np.asarray(ox * ox + oy * oy < (inner * (1.0 - 1e-9)) ** 2, dtype=bool)
     return np.asarray(ox * ox + oy * oy < (r_turn * (1.0 - 1e-9)) ** 2, dtype=bool)
+
+
+def fw_command(
+    u: FloatArray,
+    q: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    cos_sin: tuple[FloatArray, FloatArray],
+    goals: FloatArray,
+    to_goal: FloatArray,
+    dist_goal: FloatArray,
+    ctrl: BoolArray,
+    all_ctrl: bool,
+    episode: BoolArray,
+    repelled: BoolArray,
+    separating: BoolArray,
+    gamma_stopped: bool,
+    capture_r_m: float,
+    goal_reach_m: float,
+    limits: Limits,
+    lead_h: float,
+    lead_v: float,
+) -> tuple[FloatArray, FloatArray]:
+    """Eqs 16-18 for the FW plant: the heading and speed setpoints of u (with D22 and E5).
+
+    n = H^-1 u (eq 16, as kinematics.accel_to_overload, on the cos/sin the tick has already
+    computed and with v clamped to [v_min, v_max] so H is invertible), saturated by eq 18;
+    once the navigation point has stopped, the D22 capture (fly straight while the slot is
+    inside the turn circle, `unreachable_by_turning`; with reach_m = goal_reach_m where E5
+    can pursue) and, for capture_r_m > 0, E5 (below);
+    then the setpoint that makes the inner loop fly n over one period (kinematics module:
+    lead_h, lead_v = T / inner-loop gain). Aircraft not under control keep psi and v_eff.
+    Up to _SMALL_FLEET_N aircraft in plain floats (`_fw_command_small`, bit for bit).
+    """
+    if q.shape[0] <= _SMALL_FLEET_N:
+        return _fw_command_small(
+            u, q, psi, v, cos_sin, goals, to_goal, dist_goal, ctrl, episode, repelled,
+            separating, gamma_stopped, capture_r_m, goal_reach_m, limits, lead_h, lead_v,
+        )  # fmt: skip
+    c, s = cos_sin
+    lim = limits
+    v_eff = np.minimum(np.maximum(v, lim.v_min_m_s), lim.v_max_m_s)
+    n_v = u[:, 0] * c + u[:, 1] * s
+    n_psi = (u[:, 1] * c - u[:, 0] * s) / v_eff
+    n_v, n_psi = saturate(n_v, n_psi, v_eff, lim)
+    if gamma_stopped:
+        straight = ctrl & ~episode & ~repelled
+        bare = unreachable_by_turning(q, psi, v_eff, goals, lim, (c, s))
+        if capture_r_m > 0.0:
+            # robustness extension (ltm-apf): where E5 will pursue (below), arrival is
+            # entering the r_goal disc at up to the full turn rate, so the slot is out
+            # of reach only if that turn's circle passes more than r_goal from it; the
+            # bare test (the slot inside the circle) made fly-straight and turn-in
+            # alternate round a slot 0.9-1 m away, an orbit that 2 cm of noise found
+            # in S6 (uav4 arriving at 25 s, not 8.5 s). Where E5 does not pursue, the
+            # PD law's gentler turn keeps the bare test (its orbit at 0.55 m)
+            can_pursue = ~separating & (dist_goal < capture_r_m)
+            if np.count_nonzero(can_pursue):
+                wide = unreachable_by_turning(q, psi, v_eff, goals, lim, (c, s), goal_reach_m)
+                bare = np.where(can_pursue, wide, bare)
+        straight &= bare
+        n_psi = np.where(straight, 0.0, n_psi)
+        if capture_r_m > 0.0:
+            # E5 (extension beyond the paper and the spec): pure pursuit of the slot at
+            # up to the full turn rate once within capture_r of it, clear of obstacles,
+            # of other aircraft (eq 10 domain, E4) and out of any episode; a pursuer
+            # whose target lies outside its turn circles reaches it, while the PD law's
+            # gentler turn can settle into an orbit just outside r_goal (Monte Carlo:
+            # the leader orbiting its slot at 0.6 m for 30 s)
+            pursue = ctrl & ~episode & ~repelled & ~separating & ~straight
+            pursue &= dist_goal < capture_r_m
+            if np.count_nonzero(pursue):
+                off = wrap(np.arctan2(to_goal[:, 1], to_goal[:, 0]) - psi)
+                w_lim = turn_rate_limit(v_eff, lim)
+                n_pur = np.clip(off / lead_h, -w_lim, w_lim)
+                n_psi = np.where(pursue, n_pur, n_psi)
+    heading = wrap(psi + n_psi * lead_h)
+    if not all_ctrl:
+        heading = np.where(ctrl, heading, psi)
+    speed = np.minimum(
+        np.maximum(
+            v_eff + (n_v * lead_v if all_ctrl else np.where(ctrl, n_v * lead_v, 0.0)),
+            lim.v_min_m_s,
+        ),
+        lim.v_max_m_s,
+    )
+    return heading, speed
+
+
+def obstacle_repulsion(
+    pairs: Pairs,
+    centre: FloatArray,
+    d_lim: FloatArray,
+    w2: FloatArray,
+    p: FloatArray,
+    p_nav: FloatArray,
+    mode: IntArray | None,
+    goals: FloatArray,
+    to_goal: FloatArray,
+    dist_goal: FloatArray,
+    gap_bounds: IntArray | None,
+    subgoal: FloatArray,
+    q: FloatArray,
+    prm: LawParams,
+) -> tuple[FloatArray, BoolArray]:
+    """Eq 20's u_beta from the obstacles (eq 9, D12, D20) and which aircraft are in a domain.
+
+    Per (aircraft, obstacle) pair: the barrier force w2 c1_beta [phi(s) - phi(rho0)] along the
+    normal (eq 33), less the damping c2_beta h(s) (Lambda . (p - p_nav)) of eqs 32-33;
+    `mode` (ltm-apf: the escape modes) applies E3's projection to the pairs of an NR escape,
+    `gap_bounds` (rows of an admitted E1 gap, else None) the E1 projection toward the
+    sub-goal. Returns (u_beta (N, 2), repelled: some s_io <= rho0).
+    Up to SMALL_PAIR_LIMIT pairs and _SMALL_FLEET_N aircraft in plain floats
+    (`_obstacle_repulsion_small`, bit for bit).
+    """
+    n = q.shape[0]
+    if pairs.k <= SMALL_PAIR_LIMIT and n <= _SMALL_FLEET_N:
+        return _obstacle_repulsion_small(
+            pairs, centre, d_lim, w2, p, p_nav, mode, goals, to_goal, dist_goal, gap_bounds,
+            subgoal, prm, q,
+        )  # fmt: skip
+    u_beta = np.zeros((n, 2))
+    repelled = np.zeros(n, dtype=bool)
+    if not pairs.k:
+        return u_beta, repelled
+    pi = pairs.i
+    dl = d_lim[pairs.o]
+    nhat = unit_normals(pairs.d, pairs.z)
+    s_o = pairs.z - dl  # the barrier's s (eq 9), also the bump's and the domain's
+    mag = prm.c1_beta * w2[pi] * barrier_force(s_o, prm.b0_bar, prm.c0_m, prm.rho0_m)
+    force = mag[:, None] * nhat
+    if mode is not None:
+        nr = mode[pi] == esc.MODE_NR
+        if np.count_nonzero(nr):
+            dg = goals[pi] - centre[pairs.o]
+            zg = np.sqrt(dg[:, 0] ** 2 + dg[:, 1] ** 2)
+            nr &= (zg > dl) & (zg <= dl + prm.rho0_m)
+            if np.count_nonzero(nr):
+                k = _nz(nr)
+                eg = to_goal[pi[k]] / np.maximum(dist_goal[pi[k]], 1e-9)[:, None]
+                force[k] = esc.nr_projection(force[k], eg)
+    # E1 extension (departure from the spec): through a passage that Algorithm 2
+    # admitted, the walls' repulsion keeps its lateral part but loses the part that
+    # points back, away from the sub-goal (as E3 does toward the goal); otherwise the
+    # two walls' summed push-back makes a local minimum at the mouth of every gap
+    # (seen in random fields: a UAV circling in front of a 1.5 m gap).
+    through: BoolArray | None = None
+    if gap_bounds is not None:
+        through = (pairs.o == gap_bounds[pi, 0]) | (pairs.o == gap_bounds[pi, 1])
+    if through is not None and np.count_nonzero(through):
+        k = _nz(through)
+        to_s = subgoal[pi[k]] - q[pi[k]]
+        es = to_s / np.maximum(np.sqrt(np.sum(to_s * to_s, axis=1)), 1e-9)[:, None]
+        force[k] = esc.nr_projection(force[k], es)
+    h = bump_s(s_o, prm.rho0_m)
+    rel = p[pi] - p_nav[pi]
+    radial = np.sum(nhat * rel, axis=1)
+    force -= (prm.c2_beta * h * radial)[:, None] * nhat
+    repelled[pi[s_o <= prm.rho0_m]] = True
+    u_beta[:, 0] += np.bincount(pi, weights=force[:, 0], minlength=n)
+    u_beta[:, 1] += np.bincount(pi, weights=force[:, 1], minlength=n)
+    return u_beta, repelled
+
+
+def _obstacle_repulsion_small(
+    pairs: Pairs,
+    centre: FloatArray,
+    d_lim: FloatArray,
+    w2: FloatArray,
+    p: FloatArray,
+    p_nav: FloatArray,
+    mode: IntArray | None,
+    goals: FloatArray,
+    to_goal: FloatArray,
+    dist_goal: FloatArray,
+    gap_bounds: IntArray | None,
+    subgoal: FloatArray,
+    prm: LawParams,
+    q: FloatArray,
+) -> tuple[FloatArray, BoolArray]:
+    """`obstacle_repulsion` in plain floats, bit for bit, for few pairs (~40 numpy calls fewer).
+
+    The same IEEE operations per pair in the same order (potential_fields.barrier_force,
+    bump_s and unit_normals, escape.nr_projection; a sum over the 2 columns is a + b, and
+    np.bincount adds the pairs in order from 0.0); exp, expm1 and cos stay in numpy, one
+    call each over the pairs, since libm's results differ in the last bit.
+    """
+    n = q.shape[0]
+    k = pairs.k
+    if not k:
+        return np.zeros((n, 2)), np.zeros(n, dtype=bool)
+    ub = [[0.0, 0.0] for _ in range(n)]
+    rep = [False] * n
+    il, ol = pairs.i.tolist(), pairs.o.tolist()
+    dvec, zl = pairs.d.tolist(), pairs.z.tolist()
+    dll, w2l = d_lim.tolist(), w2.tolist()
+    b0, c0, rho0 = prm.b0_bar, prm.c0_m, prm.rho0_m
+    s_l = [z - dll[o] for z, o in zip(zl, ol, strict=True)]
+    # eq 9 (potential_fields.barrier_phi): phi(s) = (b/c) e^{-x} / (1 - e^{-x})^2, x = s_eff/c
+    neg_x = np.array([-(max(s, S_EFF_MIN_M) / c0) for s in s_l])
+    em1, ex = np.expm1(neg_x).tolist(), np.exp(neg_x).tolist()
+    phi_rho = phi_scalar(rho0, b0, c0)
+    # eqs 32-33 (bump_s): the cosine only for the pairs on it
+    sr_l = [s / rho0 for s in s_l]
+    on_cos = [j for j in range(k) if sr_l[j] >= 0.5 and sr_l[j] <= 1.0]
+    cos_l = (
+        np.cos(np.array([math.pi * (sr_l[j] - 0.5) / 0.5 for j in on_cos])).tolist()
+        if on_cos
+        else []
+    )
+    mid = dict(zip(on_cos, cos_l, strict=True))
+    mode_l = mode.tolist() if mode is not None else None
+    gb = gap_bounds.tolist() if gap_bounds is not None else None
+    pl, pnl = p.tolist(), p_nav.tolist()
+    c1b, c2b = prm.c1_beta, prm.c2_beta
+    for j in range(k):
+        i, o, s, z = il[j], ol[j], s_l[j], zl[j]
+        dx, dy = dvec[j]
+        nx, ny = (dx / z, dy / z) if z > 0.0 else (0.0, 0.0)  # unit_normals
+        om = -em1[j]
+        bf = ((b0 / c0) * ex[j]) / (om * om) - phi_rho if s <= rho0 else 0.0
+        mag = c1b * w2l[i] * bf
+        fx, fy = mag * nx, mag * ny
+        if mode_l is not None and mode_l[i] == esc.MODE_NR:
+            gx, gy = goals[i].tolist()
+            cx, cy = centre[o].tolist()
+            dgx, dgy = gx - cx, gy - cy
+            zg = math.sqrt(dgx * dgx + dgy * dgy)
+            dl = dll[o]
+            if zg > dl and zg <= dl + rho0:
+                tx, ty = to_goal[i].tolist()
+                dg = max(float(dist_goal[i]), 1e-9)
+                fx, fy = _project_small(fx, fy, tx / dg, ty / dg)
+        if gb is not None and (o == gb[i][0] or o == gb[i][1]):
+            sx, sy = subgoal[i].tolist()
+            qx, qy = q[i].tolist()
+            tx, ty = sx - qx, sy - qy
+            ds = max(math.sqrt(tx * tx + ty * ty), 1e-9)
+            fx, fy = _project_small(fx, fy, tx / ds, ty / ds)
+        sr = sr_l[j]
+        h = 1.0 if sr < 0.5 else (0.5 * (1.0 + mid[j]) if sr <= 1.0 else 0.0)
+        px, py = pl[i]
+        qx_, qy_ = pnl[i]
+        radial = nx * (px - qx_) + ny * (py - qy_)
+        damp = c2b * h * radial
+        row = ub[i]
+        row[0] += fx - damp * nx
+        row[1] += fy - damp * ny
+        if s <= rho0:
+            rep[i] = True
+    return np.array(ub, dtype=np.float64), np.array(rep, dtype=bool)
+
+
+def _project_small(fx: float, fy: float, ex: float, ey: float) -> tuple[float, float]:
+    """escape.nr_projection for one force: F - min(0, F . e) e."""
+    dot = fx * ex + fy * ey
+    m = min(0.0, dot)
+    return fx - m * ex, fy - m * ey
+
+
+def _fw_command_small(
+    u: FloatArray,
+    q: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    cos_sin: tuple[FloatArray, FloatArray],
+    goals: FloatArray,
+    to_goal: FloatArray,
+    dist_goal: FloatArray,
+    ctrl: BoolArray,
+    episode: BoolArray,
+    repelled: BoolArray,
+    separating: BoolArray,
+    gamma_stopped: bool,
+    capture_r_m: float,
+    goal_reach_m: float,
+    limits: Limits,
+    lead_h: float,
+    lead_v: float,
+) -> tuple[FloatArray, FloatArray]:
+    """`fw_command` in plain floats, bit for bit, for a small fleet (~50 numpy calls fewer).
+
+    The same IEEE operations per aircraft in the same order: kinematics.saturate and
+    turn_rate_limit (min/max against bounds that are never 0, so a tie cannot pick a
+    signed zero), unreachable_by_turning (x**2 is x*x in numpy), kinematics.wrap (Python's
+    float % is numpy's floor-mod); arctan2 stays in numpy (libm's differs in the last bit).
+    """
+    lim = limits
+    v_min, v_max, a_t = lim.v_min_m_s, lim.v_max_m_s, lim.a_t_max_m_s2
+    w_max, r_min, n_max = lim.w_max_rad_s, lim.r_min_m, lim.n_max_m_s2
+    two_pi = 2.0 * math.pi
+    c, s = cos_sin[0].tolist(), cos_sin[1].tolist()
+    psl, vl, ul = psi.tolist(), v.tolist(), u.tolist()
+    ctl = ctrl.tolist()
+    n = len(psl)
+    if gamma_stopped:
+        free = [
+            a and not b and not r
+            for a, b, r in zip(ctl, episode.tolist(), repelled.tolist(), strict=True)
+        ]
+        ql, gl = q.tolist(), goals.tolist()
+    off = None
+    near: list[bool] | None = None  # E5 can pursue (free, not separating, within capture_r)
+    if gamma_stopped and capture_r_m > 0.0:
+        near = [
+            f and not sp and d < capture_r_m
+            for f, sp, d in zip(free, separating.tolist(), dist_goal.tolist(), strict=True)
+        ]
+        if any(near):  # the same heading error as the vectorised branch (one numpy call)
+            off = (np.arctan2(to_goal[:, 1], to_goal[:, 0]) - psi).tolist()
+    heading = [0.0] * n
+    speed = [0.0] * n
+    for i in range(n):
+        ci, si, ve = c[i], s[i], min(max(vl[i], v_min), v_max)
+        ux, uy = ul[i]
+        n_v = min(max(ux * ci + uy * si, -a_t), a_t)
+        vs = max(ve, 1e-9)
+        w = min(min(w_max, vs / r_min), n_max / vs)  # turn_rate_limit(v_eff)
+        n_psi = min(max((uy * ci - ux * si) / ve, -w), w)
+        if gamma_stopped and free[i]:
+            r_turn = ve / w
+            (qx, qy), (gx, gy) = ql[i], gl[i]
+            sr = (1.0 if ci * (gy - qy) - si * (gx - qx) >= 0.0 else -1.0) * r_turn
+            ox = gx - (qx + sr * -si)
+            oy = gy - (qy + sr * ci)
+            if near is not None and near[i] and goal_reach_m > 0.0:
+                inner = r_turn - goal_reach_m  # max(r_turn - reach, 0): never a signed 0
+                rr = (0.0 if inner < 0.0 else inner) * (1.0 - 1e-9)
+            else:
+                rr = r_turn * (1.0 - 1e-9)
+            if ox * ox + oy * oy < rr * rr:
+                n_psi = 0.0
+            elif off is not None and near is not None and near[i]:
+                o = math.pi - ((math.pi - off[i]) % two_pi)
+                n_psi = min(max(o / lead_h, -w), w)
+        if ctl[i]:
+            heading[i] = math.pi - ((math.pi - (psl[i] + n_psi * lead_h)) % two_pi)
+            speed[i] = min(max(ve + n_v * lead_v, v_min), v_max)
+        else:
+            heading[i] = psl[i]
+            speed[i] = min(max(ve + 0.0, v_min), v_max)
+    return np.array(heading, dtype=np.float64), np.array(speed, dtype=np.float64)
 
 
 @dataclass(frozen=True)
@@ -771,45 +1123,22 @@ class GuidanceLaw:
         u_alpha = consensus_term(q, p, f.eps, adjacency, w1, f_dis, prm)
 
         # u_beta: obstacles (eq 9, D12, D20) and neighbours (eq 10, D13)
-        u_beta = np.zeros((n, 2))
-        repelled = np.zeros(n, dtype=bool)
-        if pairs.k:
-            pi = pairs.i
-            dl = d_lim[pairs.o]
-            nhat = unit_normals(pairs.d, pairs.z)
-            s_o = pairs.z - dl  # the barrier's s (eq 9), also the bump's and the domain's
-            mag = prm.c1_beta * w2[pi] * barrier_force(s_o, prm.b0_bar, prm.c0_m, prm.rho0_m)
-            force = mag[:, None] * nhat
-            if ltm_apf:
-                nr = mode[pi] == esc.MODE_NR
-                if np.count_nonzero(nr):
-                    dg = goals[pi] - centre[pairs.o]
-                    zg = np.sqrt(dg[:, 0] ** 2 + dg[:, 1] ** 2)
-                    nr &= (zg > dl) & (zg <= dl + prm.rho0_m)
-                    if np.count_nonzero(nr):
-                        k = _nz(nr)
-                        eg = to_goal[pi[k]] / np.maximum(dist_goal[pi[k]], 1e-9)[:, None]
-                        force[k] = esc.nr_projection(force[k], eg)
-            # E1 extension (departure from the spec): through a passage that Algorithm 2
-            # admitted, the walls' repulsion keeps its lateral part but loses the part that
-            # points back, away from the sub-goal (as E3 does toward the goal); otherwise the
-            # two walls' summed push-back makes a local minimum at the mouth of every gap
-            # (seen in random fields: a UAV circling in front of a 1.5 m gap).
-            through = (
-                (pairs.o == gap_bounds[pi, 0]) | (pairs.o == gap_bounds[pi, 1]) if any_gap else None
-            )
-            if through is not None and np.count_nonzero(through):
-                k = _nz(through)
-                to_s = subgoal[pi[k]] - q[pi[k]]
-                es = to_s / np.maximum(np.sqrt(np.sum(to_s * to_s, axis=1)), 1e-9)[:, None]
-                force[k] = esc.nr_projection(force[k], es)
-            h = bump_s(s_o, prm.rho0_m)
-            rel = p[pi] - p_nav[pi]
-            radial = np.sum(nhat * rel, axis=1)
-            force -= (prm.c2_beta * h * radial)[:, None] * nhat
-            repelled[pi[s_o <= prm.rho0_m]] = True
-            u_beta[:, 0] += np.bincount(pi, weights=force[:, 0], minlength=n)
-            u_beta[:, 1] += np.bincount(pi, weights=force[:, 1], minlength=n)
+        u_beta, repelled = obstacle_repulsion(
+            pairs,
+            centre,
+            d_lim,
+            w2,
+            p,
+            p_nav,
+            mode if ltm_apf else None,
+            goals,
+            to_goal,
+            dist_goal,
+            gap_bounds if any_gap else None,
+            subgoal,
+            q,
+            prm,
+        )
         # E4 (extension, ltm-apf only): one pair search covers both the eq 10 domain and the
         # CPA range; outside its domain the eq 10 force and its damping are exactly 0
         reach_u = prm.d_lim_u_m + prm.rho1_m
@@ -919,57 +1248,26 @@ class GuidanceLaw:
 
         # kinematics (eqs 16-19)
         if self.plant == Plant.FW:
-            # eq 16 (n = H^-1 u, as kinematics.accel_to_overload, here on the cos/sin already
-            # computed and with v clamped to [v_min, v_max] so H is invertible), then eq 18
-            v_eff = np.minimum(np.maximum(v, lim.v_min_m_s), lim.v_max_m_s)
-            n_v = u[:, 0] * c + u[:, 1] * s
-            n_psi = (u[:, 1] * c - u[:, 0] * s) / v_eff
-            n_v, n_psi = saturate(n_v, n_psi, v_eff, lim)
-            lead_h = self.control_dt_s / self._heading_gain
-            if gamma_stopped:
-                straight = ctrl & ~episode & ~repelled
-                cap_r = prm.capture_r_m
-                bare = unreachable_by_turning(q, psi, v_eff, goals, lim, (c, s))
-                if ltm_apf and cap_r > 0.0:
-                    # robustness extension (ltm-apf): where E5 will pursue (below), arrival is
-                    # entering the r_goal disc at up to the full turn rate, so the slot is out
-                    # of reach only if that turn's circle passes more than r_goal from it; the
-                    # bare test (the slot inside the circle) made fly-straight and turn-in
-                    # alternate round a slot 0.9-1 m away, an orbit that 2 cm of noise found
-                    # in S6 (uav4 arriving at 25 s, not 8.5 s). Where E5 does not pursue, the
-                    # PD law's gentler turn keeps the bare test (its orbit at 0.55 m)
-                    can_pursue = ~separating & (dist_goal < cap_r)
-                    if np.count_nonzero(can_pursue):
-                        wide = unreachable_by_turning(
-                            q, psi, v_eff, goals, lim, (c, s), prm.r_goal_m
-                        )
-                        bare = np.where(can_pursue, wide, bare)
-                straight &= bare
-                n_psi = np.where(straight, 0.0, n_psi)
-                if ltm_apf and cap_r > 0.0:
-                    # E5 (extension beyond the paper and the spec): pure pursuit of the slot at
-                    # up to the full turn rate once within capture_r of it, clear of obstacles,
-                    # of other aircraft (eq 10 domain, E4) and out of any episode; a pursuer
-                    # whose target lies outside its turn circles reaches it, while the PD law's
-                    # gentler turn can settle into an orbit just outside r_goal (Monte Carlo:
-                    # the leader orbiting its slot at 0.6 m for 30 s)
-                    pursue = ctrl & ~episode & ~repelled & ~separating & ~straight
-                    pursue &= dist_goal < cap_r
-                    if np.count_nonzero(pursue):
-                        off = wrap(np.arctan2(to_goal[:, 1], to_goal[:, 0]) - psi)
-                        w_lim = turn_rate_limit(v_eff, lim)
-                        n_pur = np.clip(off / lead_h, -w_lim, w_lim)
-                        n_psi = np.where(pursue, n_pur, n_psi)
-            lead_v = self.control_dt_s / self._speed_gain
-            heading = wrap(psi + n_psi * lead_h)
-            if not all_ctrl:
-                heading = np.where(ctrl, heading, psi)
-            speed = np.minimum(
-                np.maximum(
-                    v_eff + (n_v * lead_v if all_ctrl else np.where(ctrl, n_v * lead_v, 0.0)),
-                    lim.v_min_m_s,
-                ),
-                lim.v_max_m_s,
+            heading, speed = fw_command(
+                u,
+                q,
+                psi,
+                v,
+                (c, s),
+                goals,
+                to_goal,
+                dist_goal,
+                ctrl,
+                all_ctrl,
+                episode,
+                repelled,
+                separating,
+                gamma_stopped,
+                prm.capture_r_m if ltm_apf else 0.0,
+                prm.r_goal_m if ltm_apf and prm.capture_r_m > 0.0 else 0.0,
+                lim,
+                self.control_dt_s / self._heading_gain,
+                self.control_dt_s / self._speed_gain,
             )
             setpoint = Setpoint(heading, speed, np.full(n, self.altitude_m))
         else:

@@ -343,3 +343,100 @@ def test_bump_without_pairs_on_the_cosine_equals_the_full_formula() -> None:
         z = rng.uniform(lo, hi, 40)
         for arr in (z, z[(z - 0.8) / 0.6 < 0.5], z[(z - 0.8) / 0.6 > 1.0]):
             assert _same(bump(arr, 0.8, 0.6), full(arr, 0.8, 0.6))
+
+
+def _bits(a: np.ndarray) -> bytes:
+    """The exact bytes (so -0.0 != 0.0 and NaN == NaN), with dtype and shape."""
+    return a.dtype.str.encode() + str(a.shape).encode() + a.tobytes()
+
+
+def test_small_fw_command_equals_vectorised_on_random_states(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from guidance.core.params import Limits
+
+    lim = Limits()
+    rng = np.random.default_rng(13)
+    straight = pursued = held = 0
+    for trial in range(1500):
+        n = int(rng.integers(1, fl._SMALL_FLEET_N + 1))
+        q = rng.uniform(-5.0, 5.0, (n, 2))
+        goals = q + rng.uniform(-1.5, 1.5, (n, 2)) * float(rng.choice([0.2, 1.0, 3.0]))
+        to_goal = goals - q
+        dist_goal = np.sqrt(to_goal[:, 0] ** 2 + to_goal[:, 1] ** 2)
+        psi = rng.uniform(-4.0, 4.0, n)
+        if trial % 5 == 0:
+            psi[0] = float(rng.choice([math.pi, -math.pi, 0.0, 2.0 * math.pi]))
+        v = rng.uniform(0.0, 8.0, n)
+        if trial % 4 == 0:  # on the clamps: v_min, v_max, 0
+            v[rng.random(n) < 0.5] = float(rng.choice([lim.v_min_m_s, lim.v_max_m_s, 0.0]))
+        u = rng.normal(0.0, float(rng.choice([0.5, 5.0, 200.0])), (n, 2))
+        if trial % 6 == 0:
+            u[0] = 0.0
+        ctrl = rng.random(n) < 0.85
+        flags = [rng.random(n) < x for x in (0.2, 0.2, 0.2)]  # episode, repelled, separating
+        args = (
+            u, q, psi, v, (np.cos(psi), np.sin(psi)), goals, to_goal, dist_goal, ctrl,
+            bool(ctrl.all()), *flags, bool(rng.random() < 0.8),
+            float(rng.choice([0.0, 1.5, 4.0])), float(rng.choice([0.0, 0.0, 0.5, 2.0])), lim,
+            float(rng.uniform(0.03, 0.2)), float(rng.uniform(0.03, 0.2)),
+        )  # fmt: skip
+        got = fl.fw_command(*args)
+        with monkeypatch.context() as mp:
+            mp.setattr(fl, "_SMALL_FLEET_N", -1)
+            ref = fl.fw_command(*args)
+        for a, b in zip(ref, got, strict=True):
+            assert _bits(a) == _bits(b), trial
+        # which branches ran (the capture's straight flight, E5's pursuit, held aircraft)
+        v_eff = np.clip(v, lim.v_min_m_s, lim.v_max_m_s)
+        unreach = fl.unreachable_by_turning(q, psi, v_eff, goals, lim)
+        free = ctrl & ~flags[0] & ~flags[1]
+        straight += int(args[13] and np.any(free & unreach))
+        pursued += int(args[13] and args[14] > 0 and np.any(free & ~unreach & ~flags[2]))
+        held += int(not ctrl.all())
+    assert straight > 200 and pursued > 300 and held > 300
+
+
+def _repulsion_case(rng: np.random.Generator, trial: int):  # type: ignore[no-untyped-def]
+    from guidance.core.params import LawParams
+
+    prm = LawParams()
+    q, centre, d_lim = _field(rng, trial)
+    n, m = q.shape[0], centre.shape[0]
+    pairs = _pairs(rng, trial, q, centre)
+    goals = rng.uniform(-6.0, 6.0, (n, 2))
+    if trial % 2 == 0:  # goals inside an obstacle's repulsion domain (E3's NR condition)
+        ang = rng.uniform(-math.pi, math.pi, n)
+        o = rng.integers(0, m, n)
+        r = d_lim[o] + rng.uniform(0.0, 1.2 * prm.rho0_m, n)
+        goals = centre[o] + r[:, None] * np.column_stack((np.cos(ang), np.sin(ang)))
+    to_goal = goals - q
+    dist_goal = np.sqrt(to_goal[:, 0] ** 2 + to_goal[:, 1] ** 2)
+    mode = rng.integers(0, 3, n).astype(np.intp) if trial % 3 else None
+    gap_bounds = rng.integers(-1, m, (n, 2)).astype(np.intp) if trial % 4 else None
+    subgoal = q + rng.uniform(-3.0, 3.0, (n, 2))
+    p = rng.normal(0.0, 2.0, (n, 2))
+    p_nav = rng.normal(0.0, 2.0, (n, 2)) if trial % 5 else np.zeros((n, 2))
+    w2 = rng.uniform(1.0, 5.0, n)
+    return (pairs, centre, d_lim, w2, p, p_nav, mode, goals, to_goal, dist_goal, gap_bounds,
+            subgoal, q, prm)  # fmt: skip
+
+
+def test_small_obstacle_repulsion_equals_vectorised_on_random_fields(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    rng = np.random.default_rng(17)
+    domain = cosine = projected = 0
+    for trial in range(2000):
+        args = _repulsion_case(rng, trial)
+        got = fl.obstacle_repulsion(*args)
+        with monkeypatch.context() as mp:
+            mp.setattr(fl, "_SMALL_FLEET_N", -1)
+            ref = fl.obstacle_repulsion(*args)
+        assert _bits(ref[0]) == _bits(got[0]) and _bits(ref[1]) == _bits(got[1]), trial
+        pairs, d_lim, prm, mode = args[0], args[2], args[13], args[6]
+        s_r = (pairs.z - d_lim[pairs.o]) / prm.rho0_m
+        domain += int(np.any(s_r <= 1.0))
+        cosine += int(np.any((s_r >= 0.5) & (s_r <= 1.0)))
+        projected += int(mode is not None and np.any(mode[pairs.i] == 2))
+    assert domain > 800 and cosine > 400 and projected > 300
