@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -174,17 +174,22 @@ def consensus_term(
     eps: FloatArray,
     adjacency: FloatArray,
     w1: FloatArray,
-    f_dis: FloatArray,
+    f_dis: FloatArray | None,
     prm: LawParams,
+    deg: FloatArray | None = None,
 ) -> FloatArray:
-    """Eq 20 u_alpha = f_dis sum_j a_ij [-c1a k_a w1 e_ij + c2a (p_j - p_i)] (D3, D4, D19)."""
+    """Eq 20 u_alpha = f_dis sum_j a_ij [-c1a k_a w1 e_ij + c2a (p_j - p_i)] (D3, D4, D19).
+
+    f_dis None: 1 for every aircraft; deg: the row sums of adjacency as a column, if known.
+    """
     r = q - eps
-    deg = np.add.reduce(adjacency, axis=1)[:, None]  # adjacency.sum(axis=1), without its wrapper
+    if deg is None:
+        deg = np.add.reduce(adjacency, axis=1)[:, None]  # adjacency.sum(axis=1), no wrapper
     e_sum = deg * r - adjacency @ r
     p_sum = adjacency @ p - deg * p
-    out: FloatArray = f_dis[:, None] * (
-        -prm.c1_alpha * prm.k_a * w1[:, None] * e_sum + prm.c2_alpha * p_sum
-    )
+    out: FloatArray = -prm.c1_alpha * prm.k_a * w1[:, None] * e_sum + prm.c2_alpha * p_sum
+    if f_dis is not None:  # else x * 1.0, which is x
+        out = f_dis[:, None] * out
     return out
 
 
@@ -673,17 +678,20 @@ def _inter_pairs(q: FloatArray, present: BoolArray, reach: float) -> tuple[IntAr
         pts = (q if n == q.shape[0] else q[idx]).tolist()
         ids = idx.tolist()
         r2 = reach * reach
-        near = [[False] * n for _ in range(n)]
+        hits = []
         for a in range(n - 1):
             xa, ya = pts[a]
-            row = near[a]
             for b in range(a + 1, n):
                 xb, yb = pts[b]
                 dx, dy = xa - xb, ya - yb
                 if dx * dx + dy * dy <= r2:
-                    row[b] = near[b][a] = True
-        il = [ids[a] for a in range(n) for b in range(n) if near[a][b]]
-        jl = [ids[b] for a in range(n) for b in range(n) if near[a][b]]
+                    hits.append((a, b))
+        if not hits:  # the usual case: nobody near anybody
+            e = np.zeros(0, dtype=np.intp)
+            return e, e.copy()
+        both = sorted(hits + [(b, a) for a, b in hits])  # the dense branch's row-major order
+        il = [ids[a] for a, _ in both]
+        jl = [ids[b] for _, b in both]
         return np.array(il, dtype=np.intp), np.array(jl, dtype=np.intp)
     qp = q[idx]
     if n * n <= DENSE_PAIR_LIMIT:
@@ -696,6 +704,15 @@ def _inter_pairs(q: FloatArray, present: BoolArray, reach: float) -> tuple[IntAr
         ii = np.concatenate((pr[:, 0], pr[:, 1]))
         jj = np.concatenate((pr[:, 1], pr[:, 0]))
     return idx[ii].astype(np.intp), idx[jj].astype(np.intp)
+
+
+def _full(
+    shape: int | tuple[int, ...], value: float, dtype: type[np.generic] = np.float64
+) -> NDArray[Any]:
+    """np.full(shape, value, dtype) without its Python-level wrapper (np.empty + fill)."""
+    out: NDArray[Any] = np.empty(shape, dtype=dtype)
+    out.fill(value)
+    return out
 
 
 def _cols3(a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
@@ -793,6 +810,7 @@ class GuidanceLaw:
         )
         self._kp_boost = np.array(params.k_p_boost, dtype=np.float64)
         self._goals_memo: tuple[Formation, FloatArray] | None = None
+        self._deg_memo: tuple[FloatArray, FloatArray] | None = None
 
     def with_formation(self, formation: Formation) -> GuidanceLaw:
         """The same law for a changed target, offsets or graph (same number of aircraft)."""
@@ -979,10 +997,13 @@ class GuidanceLaw:
 
         # Alg. 1: exits first, then new stalls (Def. 2, E2, E3)
         history = esc.history_record(state.history, q, self._lambda_tick)
-        mode, mode_t0, k_p = state.mode.copy(), state.mode_t0.copy(), state.k_p.copy()
-        stalls, escapes = state.stalls.copy(), state.escapes.copy()
+        # the state's arrays are never written once returned: a tick copies one before it
+        # changes it (rarely: on an escape's start or end) and shares the others
+        mode, mode_t0, k_p = state.mode, state.mode_t0, state.k_p
+        stalls, escapes = state.stalls, state.escapes
         exit_now = np.zeros(n, dtype=bool)
         if boosting and np.count_nonzero(mode != esc.MODE_NONE):
+            mode, mode_t0, k_p = mode.copy(), mode_t0.copy(), k_p.copy()
             in_esc = ctrl & (mode != esc.MODE_NONE)
             age = t - mode_t0
             lm = in_esc & (mode == esc.MODE_LM)
@@ -1011,10 +1032,14 @@ class GuidanceLaw:
                 stuck = stuck | esc.windowed_stuck(history, prm.lambda_w_m)
         else:
             stuck = esc.windowed_stuck(history, prm.lambda_w_m)
-        stuck = stuck & ctrl & (mode == esc.MODE_NONE) & ~exit_now
+        if np.count_nonzero(stuck):  # else it stays all False
+            stuck = stuck & ctrl & (mode == esc.MODE_NONE) & ~exit_now
         ever_stuck = state.ever_stuck | stuck
-        stall_i = _nz(stuck)
-        if stall_i.size:
+        if np.count_nonzero(stuck):
+            stall_i = _nz(stuck)
+            stalls, escapes = stalls.copy(), escapes.copy()
+            if mode is state.mode:
+                mode, mode_t0, k_p = mode.copy(), mode_t0.copy(), k_p.copy()
             stalls[stall_i] += 1
             for i in stall_i:
                 events.append(CoreEvent(int(i), "stall"))
@@ -1041,10 +1066,10 @@ class GuidanceLaw:
         if not ltm_apf:  # ltm-apf sets episode, side and f_dis in E1 below
             episode = np.zeros(n, dtype=bool)
             side = np.zeros(n, dtype=np.intp)
-            f_dis = np.ones(n)
+            f_dis = None  # 1 for all
             e1_pick = state.e1_pick
-        subgoal = np.full((n, 2), np.nan)
-        gap_bounds = np.full((n, 2), -1, dtype=np.intp)
+        subgoal = _full((n, 2), np.nan)
+        gap_bounds = _full((n, 2), -1, np.intp)
         any_gap = False  # gap_bounds still all -1 (no pair can be `through` a gap)
         blocked_t = state.blocked_t
         sep_on = ltm_apf and prm.sep_enabled
@@ -1091,7 +1116,8 @@ class GuidanceLaw:
             hold = float(prm.extra.get("e1_hold_s", 1.0))
             blocked_t = np.where(blocked & ctrl, t, state.blocked_t)
             recent = (t - blocked_t) <= hold  # NaN (never blocked) compares False, quietly
-            episode = ctrl & (blocked | recent | (mode == esc.MODE_LM))
+            lm_mode = mode == esc.MODE_LM
+            episode = ctrl & (blocked | recent | lm_mode)
             side = np.where(episode & state.episode, state.side, 0).astype(np.intp)
             e1_pick = np.full((n, 3), -1, dtype=np.intp)
             if np.count_nonzero(episode):
@@ -1117,10 +1143,17 @@ class GuidanceLaw:
                         p_nav[hi] = (sp / ds)[:, None] * to_s
                     else:
                         p_nav[hi] = 0.0
-            f_dis = np.where(episode | (mode == esc.MODE_LM), prm.f_dis, 1.0)
+            f_dis = (  # None: 1 for all (no episode, no E2 escape: the usual case)
+                np.where(episode | lm_mode, prm.f_dis, 1.0)
+                if np.count_nonzero(episode) or np.count_nonzero(lm_mode)
+                else None
+            )
 
         # u_alpha: consensus with the graph (eq 20, D2-D4, D19)
-        u_alpha = consensus_term(q, p, f.eps, adjacency, w1, f_dis, prm)
+        deg = self._deg_memo  # the adjacency's row sums, made again when it is re-formed
+        if deg is None or deg[0] is not adjacency:
+            deg = self._deg_memo = (adjacency, np.add.reduce(adjacency, axis=1)[:, None])
+        u_alpha = consensus_term(q, p, f.eps, adjacency, w1, f_dis, prm, deg[1])
 
         # u_beta: obstacles (eq 9, D12, D20) and neighbours (eq 10, D13)
         u_beta, repelled = obstacle_repulsion(
@@ -1237,14 +1270,18 @@ class GuidanceLaw:
         u = u_alpha + u_beta + u_gamma
         if not all_ctrl:
             u = np.where(ctrl[:, None], u, 0.0)
-        # not finite: cannot happen by construction; never pass it on
-        if np.count_nonzero(np.isfinite(u)) != u.size:
-            u = np.nan_to_num(u, nan=0.0, posinf=U_ABS_MAX, neginf=-U_ABS_MAX)
-        u_norm = np.sqrt(u[:, 0] ** 2 + u[:, 1] ** 2)
-        if np.count_nonzero(u_norm > U_ABS_MAX):  # else the factor below is exactly 1.0
-            u = (
-                u * np.minimum(1.0, U_ABS_MAX / np.maximum(u_norm, 1e-300))[:, None]
-            )  # direction kept
+        # not finite (cannot happen by construction; never pass it on) or above U_ABS_MAX:
+        # one test finds both (|u|^2 is NaN or inf if u is; sqrt is monotonic and
+        # sqrt(U_ABS_MAX^2) = U_ABS_MAX), the guarded computation runs only then
+        u0, u1 = u[:, 0], u[:, 1]
+        if not np.maximum.reduce(u0 * u0 + u1 * u1) <= U_ABS_MAX * U_ABS_MAX:
+            if np.count_nonzero(np.isfinite(u)) != u.size:
+                u = np.nan_to_num(u, nan=0.0, posinf=U_ABS_MAX, neginf=-U_ABS_MAX)
+            u_norm = np.sqrt(u[:, 0] ** 2 + u[:, 1] ** 2)
+            if np.count_nonzero(u_norm > U_ABS_MAX):  # else the factor below is exactly 1.0
+                u = (
+                    u * np.minimum(1.0, U_ABS_MAX / np.maximum(u_norm, 1e-300))[:, None]
+                )  # direction kept
 
         # kinematics (eqs 16-19)
         if self.plant == Plant.FW:
@@ -1269,7 +1306,7 @@ class GuidanceLaw:
                 self.control_dt_s / self._heading_gain,
                 self.control_dt_s / self._speed_gain,
             )
-            setpoint = Setpoint(heading, speed, np.full(n, self.altitude_m))
+            setpoint = Setpoint(heading, speed, _full(n, self.altitude_m))
         else:
             norm = np.sqrt(np.sum(u * u, axis=1))
             u = u * np.minimum(1.0, lim.a_di_m_s2 / np.maximum(norm, 1e-12))[:, None]
@@ -1278,7 +1315,7 @@ class GuidanceLaw:
             speed = np.minimum(
                 np.maximum(np.sqrt(np.sum(p_next * p_next, axis=1)), 0.0), lim.v_max_m_s
             )
-            setpoint = Setpoint(heading, speed, np.full(n, self.altitude_m))
+            setpoint = Setpoint(heading, speed, _full(n, self.altitude_m))
 
         new_state = _build(
             LawState,
