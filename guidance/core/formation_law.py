@@ -92,6 +92,8 @@ BoolArray = NDArray[np.bool_]
 _NO_PAIRS = Pairs(
     np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros((0, 2)), np.zeros(0)
 )
+_NO_INDEX = np.zeros(0, dtype=np.intp)
+_NO_INDEX.setflags(write=False)
 _SMALL_PAIRS_N = 8  # _inter_pairs: up to this many aircraft, plain Python floats
 # fw_command: up to this many aircraft in plain floats (at N = 5 numpy's ~1 us per call on
 # tiny arrays, not arithmetic, is the cost of a tick: bench/bench_tick.py)
@@ -811,6 +813,12 @@ class GuidanceLaw:
         self._kp_boost = np.array(params.k_p_boost, dtype=np.float64)
         self._goals_memo: tuple[Formation, FloatArray] | None = None
         self._deg_memo: tuple[FloatArray, FloatArray] | None = None
+        self._obstacles_memo: tuple[Obstacles, FloatArray, FloatArray, FloatArray] | None = None
+        n = formation.n
+        self._all_active = np.ones(n, dtype=bool)
+        self._all_index = np.arange(n, dtype=np.intp)
+        self._all_active.setflags(write=False)
+        self._all_index.setflags(write=False)
 
     def with_formation(self, formation: Formation) -> GuidanceLaw:
         """The same law for a changed target, offsets or graph (same number of aircraft)."""
@@ -914,7 +922,7 @@ class GuidanceLaw:
             raise ValueError(f"psi and v must have {n} entries, got {psi.shape}, {v.shape}")
         if np.count_nonzero(np.isfinite(psi)) + np.count_nonzero(np.isfinite(v)) != 2 * n:
             raise ValueError("psi and v must be finite")
-        if np.count_nonzero(v < 0.0):
+        if n and np.minimum.reduce(v) < 0.0:  # (finite: the minimum is not NaN)
             raise ValueError("v must be >= 0 (a speed)")
         if not math.isfinite(t):
             raise ValueError("t must be finite")
@@ -924,7 +932,8 @@ class GuidanceLaw:
         if not first and t < state.t:
             raise ValueError(f"tick: time went backwards ({t} < {state.t})")
         dt = 0.0 if first else t - state.t
-        act = np.ones(n, dtype=bool) if active is None else np.asarray(active, dtype=bool)
+        # all active: the law's own read-only all-True array (shared by the states)
+        act = self._all_active if active is None else np.array(active, dtype=bool)
         if act.shape != (n,):
             raise ValueError(f"active must have {n} entries, got {act.shape}")
         events: list[CoreEvent] = []
@@ -960,12 +969,15 @@ class GuidanceLaw:
         goals = memo[1]
         to_goal = goals - q
         dist_goal = np.sqrt(to_goal[:, 0] ** 2 + to_goal[:, 1] ** 2)
-        new_arrival = act & ~state.arrived & (dist_goal <= prm.r_goal_m)
-        arrived = state.arrived | new_arrival
-        arrival_t = np.where(new_arrival, t, state.arrival_t)
-        for i in _nz(new_arrival) if np.count_nonzero(new_arrival) else ():
-            events.append(CoreEvent(int(i), "arrived"))
-        ctrl = act & ~arrived
+        arrived, arrival_t = state.arrived, state.arrival_t
+        at_goal = dist_goal <= prm.r_goal_m
+        if np.count_nonzero(at_goal):  # else nobody arrives now
+            new_arrival = act & ~state.arrived & at_goal
+            arrived = state.arrived | new_arrival
+            arrival_t = np.where(new_arrival, t, state.arrival_t)
+            for i in _nz(new_arrival) if np.count_nonzero(new_arrival) else ():
+                events.append(CoreEvent(int(i), "arrived"))
+        ctrl = act & ~arrived if np.count_nonzero(arrived) else act
 
         c = np.cos(psi)
         s = np.sin(psi)
@@ -978,9 +990,12 @@ class GuidanceLaw:
 
         # obstacles and the LTM (eqs 1-7)
         centre, radius = obstacles.centre, obstacles.radius
-        d_lim = radius + prm.m_s_m
-        r_av = d_lim + prm.m_a_m
-        ci = _nz(ctrl)
+        obs = self._obstacles_memo  # the same (read-only) obstacles from tick to tick, usually
+        if obs is None or obs[0] is not obstacles or obs[1] is not radius:
+            d_lim_new = radius + prm.m_s_m
+            obs = self._obstacles_memo = (obstacles, radius, d_lim_new, d_lim_new + prm.m_a_m)
+        d_lim, r_av = obs[2], obs[3]
+        ci = self._all_index if all_ctrl else _nz(ctrl)
         if all_ctrl:  # ci = 0..n-1: q[ci] is q and ci[sub.i] is sub.i
             pairs = near_pairs(q, centre, prm.dr_max_m, checked=True)
         else:
@@ -989,7 +1004,7 @@ class GuidanceLaw:
         ltm = light_transmission(
             q, psi, pairs, centre, d_lim, prm.delta, prm.dr_max_m, prm.ltm_normalize
         )
-        p_now = np.where(ctrl, ltm.p, 1.0)
+        p_now = ltm.p if all_ctrl else np.where(ctrl, ltm.p, 1.0)
         # D11: initialise P_f = P at the first tick (P_f is never NaN after it)
         p_f = p_now.copy() if first else filter_transmission(state.p_f, p_now, dt, prm.tau_p_s)
         for i in _nz(ltm.collided & ctrl) if np.count_nonzero(ltm.collided) else ():
@@ -1079,7 +1094,7 @@ class GuidanceLaw:
             # (the paper's Gamma_o counts neighbours as obstacles); a late aircraft would
             # otherwise fly into a frozen one that sits on its straight line to its slot.
             e_pairs, e_centre, e_dlim, e_rav = pairs, centre, d_lim, r_av
-            frozen = _nz(arrived & act)
+            frozen = _NO_INDEX if all_ctrl else _nz(arrived & act)
             fp = _NO_PAIRS
             if frozen.size and ci.size:
                 f_r = np.full(frozen.size, float(prm.extra.get("frozen_r_m", prm.d_coll_u_m)))
@@ -1336,7 +1351,7 @@ class GuidanceLaw:
             stalls=stalls,
             escapes=escapes,
             ever_stuck=ever_stuck,
-            active=act.copy(),
+            active=act,
             adjacency=adjacency,
             source_adjacency=f.adjacency,
             source_leader=f.leader,
