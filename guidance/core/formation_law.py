@@ -59,6 +59,7 @@ from guidance.core.kinematics import (
     saturate,
     turn_rate_limit,
     wrap,
+    wrap_float,
 )
 from guidance.core.light_transmission import (
     DENSE_PAIR_LIMIT,
@@ -748,6 +749,8 @@ def _hold_passage(
     """
     n = chosen.shape[0]
     ratio = float(prm.extra.get("e1_hold_ratio", 0.8))
+    if n <= _SMALL_FLEET_N and cand.aircraft.shape[0] <= 4 * SMALL_PAIR_LIMIT:
+        return _hold_passage_small(cand, chosen, psi_ref, side, going_on, held, ratio)
     pick = np.full((n, 3), -1, dtype=np.intp)
     out = chosen.copy()
     if cand.aircraft.size == 0:
@@ -771,6 +774,58 @@ def _hold_passage(
     pick[has, 0] = cand.kind[out[has]]
     pick[has, 1:] = ident_b[out[has]]
     return out, pick
+
+
+def _hold_passage_small(
+    cand: avs.Candidates,
+    chosen: IntArray,
+    psi_ref: FloatArray,
+    side: IntArray,
+    going_on: BoolArray,
+    held: IntArray,
+    ratio: float,
+) -> tuple[IntArray, IntArray]:
+    """`_hold_passage` in plain Python, bit for bit, for a small fleet (~40 numpy calls fewer).
+
+    The same tests row by row, in the candidates' order (kinematics.wrap_float is wrap).
+    """
+    n = chosen.shape[0]
+    out = chosen.tolist()
+    if cand.aircraft.size == 0:
+        return chosen.copy(), _full((n, 3), -1, np.intp)
+    air, kind = cand.aircraft.tolist(), cand.kind.tolist()
+    pr, pk = psi_ref.tolist(), cand.p.tolist()
+    cside = [
+        1 if wrap_float(d - pr[a]) >= 0.0 else -1
+        for d, a in zip(cand.direction.tolist(), air, strict=True)
+    ]
+    # a passage's identity: (kind, bounds a, b) for a gap, (kind, side, -1) for an open sector
+    ident = [
+        (b[0], b[1]) if k == avs.KIND_GAP else (cs, -1)
+        for k, b, cs in zip(kind, cand.bounds.tolist(), cside, strict=True)
+    ]
+    going, sides, hl = going_on.tolist(), side.tolist(), held.tolist()
+    adm = cand.admissible.tolist()
+    for i in range(n):
+        if not (going[i] and out[i] >= 0 and hl[i][0] >= 0):
+            continue
+        k_i, b_i, sd = hl[i][0], (hl[i][1], hl[i][2]), sides[i]
+        for r, a in enumerate(air):
+            if (
+                a == i
+                and adm[r]
+                and kind[r] == k_i
+                and ident[r] == b_i
+                and (sd == 0 or cside[r] == sd)
+            ):
+                if pk[r] >= ratio * pk[out[i]]:
+                    out[i] = r
+                break
+    pick = [(kind[o], *ident[o]) if o >= 0 else (-1, -1, -1) for o in out]
+    return (
+        np.array(out, dtype=np.intp).reshape(n),
+        np.array(pick, dtype=np.intp).reshape(n, 3),
+    )
 
 
 class GuidanceLaw:

@@ -30,6 +30,11 @@ def wrap(angle: FloatArray) -> FloatArray:
     return np.asarray(np.pi - np.mod(np.pi - angle, 2.0 * np.pi), dtype=np.float64)
 
 
+def wrap_float(angle: float) -> float:
+    """`wrap` of one Python float, bit for bit (Python's float % is numpy's floor-mod)."""
+    return math.pi - ((math.pi - angle) % (2.0 * math.pi))
+
+
 def velocity(psi: FloatArray, v: FloatArray) -> FloatArray:
     """Eq 13: p = v (cos psi, sin psi)."""
     return np.stack((v * np.cos(psi), v * np.sin(psi)), axis=-1)

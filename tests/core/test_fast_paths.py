@@ -440,3 +440,52 @@ def test_small_obstacle_repulsion_equals_vectorised_on_random_fields(
         cosine += int(np.any((s_r >= 0.5) & (s_r <= 1.0)))
         projected += int(mode is not None and np.any(mode[pairs.i] == 2))
     assert domain > 800 and cosine > 400 and projected > 300
+
+
+def _random_choice(rng: np.random.Generator, cand: avs.Candidates, n: int) -> np.ndarray:
+    """Per aircraft a random candidate row of its own (or -1)."""
+    out = np.full(n, -1, dtype=np.intp)
+    for i in range(n):
+        rows = np.flatnonzero(cand.aircraft == i)
+        if rows.size and rng.random() < 0.85:
+            out[i] = rng.choice(rows)
+    return out
+
+
+def test_small_hold_passage_equals_vectorised_on_random_candidates(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from guidance.core.params import LawParams
+
+    prm = LawParams()
+    rng = np.random.default_rng(23)
+    kept = switched = 0
+    for trial in range(1500):
+        q, centre, d_lim = _field(rng, trial)
+        n = q.shape[0]
+        psi_ref = rng.uniform(-4.0, 4.0, n)
+        pairs = _pairs(rng, trial, q, centre)
+        fov = 0.5 * math.pi if trial % 2 else math.pi
+        cand = avs.candidates(
+            q, psi_ref, rng.random(n) < 0.9, pairs, centre, d_lim, d_lim + 0.25, fov,
+            0.45, 5.0, 0.5, 2.0, 0.5,
+        )  # fmt: skip
+        side = rng.integers(-1, 2, n).astype(np.intp)
+        none = np.full((n, 3), -1, dtype=np.intp)
+        with monkeypatch.context() as mp:  # last tick's passages: the vectorised identities
+            mp.setattr(fl, "_SMALL_FLEET_N", -1)
+            _, held = fl._hold_passage(
+                cand, _random_choice(rng, cand, n), psi_ref, side, np.zeros(n, bool), none, prm
+            )
+        held[rng.random(n) < 0.15] = -1
+        chosen = _random_choice(rng, cand, n)
+        going_on = rng.random(n) < 0.8
+        args = (cand, chosen, psi_ref, side, going_on, held, prm)
+        got = fl._hold_passage(*args)
+        with monkeypatch.context() as mp:
+            mp.setattr(fl, "_SMALL_FLEET_N", -1)
+            ref = fl._hold_passage(*args)
+        assert _bits(ref[0]) == _bits(got[0]) and _bits(ref[1]) == _bits(got[1]), trial
+        kept += int(np.any(ref[0] != chosen))
+        switched += int(np.any((ref[0] == chosen) & going_on & (held[:, 0] >= 0)))
+    assert kept > 150 and switched > 300
