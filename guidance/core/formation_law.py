@@ -40,6 +40,7 @@ as before them.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 from typing import Any, TypeVar
@@ -433,20 +434,21 @@ def _obstacle_repulsion_small(
     dvec, zl = pairs.d.tolist(), pairs.z.tolist()
     dll, w2l = d_lim.tolist(), w2.tolist()
     b0, c0, rho0 = prm.b0_bar, prm.c0_m, prm.rho0_m
-    s_l = [z - dll[o] for z, o in zip(zl, ol, strict=True)]
-    # eq 9 (potential_fields.barrier_phi): phi(s) = (b/c) e^{-x} / (1 - e^{-x})^2, x = s_eff/c
-    neg_x = np.array([-(max(s, S_EFF_MIN_M) / c0) for s in s_l])
-    em1, ex = np.expm1(neg_x).tolist(), np.exp(neg_x).tolist()
-    phi_rho = phi_scalar(rho0, b0, c0)
-    # eqs 32-33 (bump_s): the cosine only for the pairs on it
-    sr_l = [s / rho0 for s in s_l]
-    on_cos = [j for j in range(k) if sr_l[j] >= 0.5 and sr_l[j] <= 1.0]
-    cos_l = (
-        np.cos(np.array([math.pi * (sr_l[j] - 0.5) / 0.5 for j in on_cos])).tolist()
-        if on_cos
-        else []
-    )
-    mid = dict(zip(on_cos, cos_l, strict=True))
+    # per pair: s (eq 9), x = s_eff / c for barrier_phi (s_eff = max(s, S_EFF_MIN_M)), and
+    # the bump's cosine argument for the pairs on the cosine (bump_s)
+    s_l, neg_x, on_cos, cos_arg = [], [], [], []
+    for j in range(k):
+        s = zl[j] - dll[ol[j]]
+        s_l.append(s)
+        neg_x.append(-((S_EFF_MIN_M if s < S_EFF_MIN_M else s) / c0))
+        sr = s / rho0
+        if sr >= 0.5 and sr <= 1.0:
+            on_cos.append(j)
+            cos_arg.append(math.pi * (sr - 0.5) / 0.5)
+    nx_arr = np.array(neg_x)
+    em1, ex = np.expm1(nx_arr).tolist(), np.exp(nx_arr).tolist()
+    phi_rho = _phi_scalar_cached(rho0, b0, c0)
+    mid = dict(zip(on_cos, np.cos(np.array(cos_arg)).tolist(), strict=True)) if on_cos else {}
     mode_l = mode.tolist() if mode is not None else None
     gb = gap_bounds.tolist() if gap_bounds is not None else None
     pl, pnl = p.tolist(), p_nav.tolist()
@@ -475,7 +477,7 @@ def _obstacle_repulsion_small(
             tx, ty = sx - qx, sy - qy
             ds = max(math.sqrt(tx * tx + ty * ty), 1e-9)
             fx, fy = _project_small(fx, fy, tx / ds, ty / ds)
-        sr = sr_l[j]
+        sr = s / rho0
         h = 1.0 if sr < 0.5 else (0.5 * (1.0 + mid[j]) if sr <= 1.0 else 0.0)
         px, py = pl[i]
         qx_, qy_ = pnl[i]
@@ -487,6 +489,12 @@ def _obstacle_repulsion_small(
         if s <= rho0:
             rep[i] = True
     return np.array(ub, dtype=np.float64), np.array(rep, dtype=bool)
+
+
+@functools.lru_cache(maxsize=16)
+def _phi_scalar_cached(rho: float, b_bar: float, c: float) -> float:
+    """potential_fields.phi_scalar, once per parameter set (phi(rho) of eq 9, D12)."""
+    return phi_scalar(rho, b_bar, c)
 
 
 def _project_small(fx: float, fy: float, ex: float, ey: float) -> tuple[float, float]:
@@ -526,7 +534,6 @@ def _fw_command_small(
     lim = limits
     v_min, v_max, a_t = lim.v_min_m_s, lim.v_max_m_s, lim.a_t_max_m_s2
     w_max, r_min, n_max = lim.w_max_rad_s, lim.r_min_m, lim.n_max_m_s2
-    two_pi = 2.0 * math.pi
     c, s = cos_sin[0].tolist(), cos_sin[1].tolist()
     psl, vl, ul = psi.tolist(), v.tolist(), u.tolist()
     ctl = ctrl.tolist()
@@ -548,13 +555,20 @@ def _fw_command_small(
             off = (np.arctan2(to_goal[:, 1], to_goal[:, 0]) - psi).tolist()
     heading = [0.0] * n
     speed = [0.0] * n
+    # min(max(x, lo), hi) written out (a call each costs more than the arithmetic)
     for i in range(n):
-        ci, si, ve = c[i], s[i], min(max(vl[i], v_min), v_max)
+        ci, si, ve = c[i], s[i], vl[i]
+        ve = v_min if ve < v_min else (v_max if ve > v_max else ve)
         ux, uy = ul[i]
-        n_v = min(max(ux * ci + uy * si, -a_t), a_t)
-        vs = max(ve, 1e-9)
-        w = min(min(w_max, vs / r_min), n_max / vs)  # turn_rate_limit(v_eff)
-        n_psi = min(max((uy * ci - ux * si) / ve, -w), w)
+        n_v = ux * ci + uy * si
+        n_v = -a_t if n_v < -a_t else (a_t if n_v > a_t else n_v)
+        vs = 1e-9 if ve < 1e-9 else ve
+        w = vs / r_min  # turn_rate_limit(v_eff) = min(min(w_max, v / R_min), n_max / v)
+        w = w_max if w > w_max else w
+        w_n = n_max / vs
+        w = w_n if w_n < w else w
+        n_psi = (uy * ci - ux * si) / ve
+        n_psi = -w if n_psi < -w else (w if n_psi > w else n_psi)
         if gamma_stopped and free[i]:
             r_turn = ve / w
             (qx, qy), (gx, gy) = ql[i], gl[i]
@@ -569,14 +583,15 @@ def _fw_command_small(
             if ox * ox + oy * oy < rr * rr:
                 n_psi = 0.0
             elif off is not None and near is not None and near[i]:
-                o = math.pi - ((math.pi - off[i]) % two_pi)
-                n_psi = min(max(o / lead_h, -w), w)
+                o = wrap_float(off[i]) / lead_h
+                n_psi = -w if o < -w else (w if o > w else o)
         if ctl[i]:
-            heading[i] = math.pi - ((math.pi - (psl[i] + n_psi * lead_h)) % two_pi)
-            speed[i] = min(max(ve + n_v * lead_v, v_min), v_max)
+            heading[i] = wrap_float(psl[i] + n_psi * lead_h)
+            sp = ve + n_v * lead_v
         else:
             heading[i] = psl[i]
-            speed[i] = min(max(ve + 0.0, v_min), v_max)
+            sp = ve + 0.0
+        speed[i] = v_min if sp < v_min else (v_max if sp > v_max else sp)
     return np.array(heading, dtype=np.float64), np.array(speed, dtype=np.float64)
 
 

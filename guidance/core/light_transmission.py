@@ -322,13 +322,21 @@ def _ltm_small(
     collided = [False] * n
     k = pairs.k
     if k:
-        beta_a, alpha_a = cone(pairs, d_lim)
         il = pairs.i.tolist()
         ol = pairs.o.tolist()
         zl = pairs.z.tolist()
         dl = d_lim.tolist()
-        lo = [(b - a) % TWO_PI for b, a in zip(beta_a.tolist(), alpha_a.tolist(), strict=True)]
-        wd = (2.0 * alpha_a).tolist()
+        # cone (eq 1, D10) with its element-wise steps in floats: arctan2 and arcsin in
+        # numpy, on contiguous arrays as there (-d[:, 1] and -d[:, 0] are new arrays)
+        dv = pairs.d.tolist()
+        beta_l = np.arctan2(np.array([-y for _, y in dv]), np.array([-x for x, _ in dv]))
+        ratio = []
+        for z, o in zip(zl, ol, strict=True):
+            x = dl[o] / (1e-12 if z < 1e-12 else z)
+            ratio.append(1.0 if x > 1.0 else x)
+        alpha_l = np.arcsin(np.array(ratio)).tolist()
+        lo = [(b - a) % TWO_PI for b, a in zip(beta_l.tolist(), alpha_l, strict=True)]
+        wd = [2.0 * a for a in alpha_l]
         order = sorted(range(k), key=lambda j: (il[j], lo[j]))
         cl = centre.tolist()
         ql = q.tolist()
