@@ -791,6 +791,68 @@ def _hold_passage(
     return out, pick
 
 
+def follow_passages(
+    chosen: IntArray,
+    chosen_side: IntArray,
+    cand: avs.Candidates,
+    q: FloatArray,
+    v: FloatArray,
+    fixed_wing: bool,
+    v_min_m_s: float,
+    v_ref_m_s: float,
+    into: tuple[IntArray, FloatArray, IntArray, FloatArray, FloatArray],
+) -> bool:
+    """E1: aircraft with a chosen passage steer for its sub-goal; whether any has one.
+
+    Writes, for each aircraft i with chosen[i] >= 0, into the arrays of `into` = (side,
+    subgoal, gap_bounds, q_nav, p_nav): the latched side (if none yet), the passage's
+    sub-goal and bounds, q_nav = the sub-goal, and p_nav = the velocity toward it at the
+    reference speed (fixed-wing; v clamped to [v_min, v_ref]) or 0 (double integrator).
+    Up to _SMALL_FLEET_N aircraft in plain floats (bit for bit: the same operations).
+    """
+    side, subgoal, gap_bounds, q_nav, p_nav = into
+    if chosen.shape[0] <= _SMALL_FLEET_N:
+        chl = chosen.tolist()
+        hi = [i for i, c in enumerate(chl) if c >= 0]
+        if not hi:
+            return False
+        c_sub, c_bounds, c_side = cand.subgoal.tolist(), cand.bounds.tolist(), chosen_side.tolist()
+        ql, vl = q.tolist(), v.tolist()
+        for i in hi:
+            sx, sy = c_sub[chl[i]]
+            subgoal[i] = q_nav[i] = (sx, sy)
+            gap_bounds[i] = c_bounds[chl[i]]
+            if side[i] == 0:
+                side[i] = c_side[i]
+            if fixed_wing:
+                tx, ty = sx - ql[i][0], sy - ql[i][1]
+                ds = math.sqrt(tx * tx + ty * ty)
+                ds = 1e-9 if ds < 1e-9 else ds
+                sp = vl[i]
+                sp = v_min_m_s if sp < v_min_m_s else (v_ref_m_s if sp > v_ref_m_s else sp)
+                f = sp / ds
+                p_nav[i] = (f * tx, f * ty)
+            else:
+                p_nav[i] = 0.0
+        return True
+    has = chosen >= 0
+    if not np.count_nonzero(has):
+        return False
+    hi_a = _nz(has)
+    subgoal[hi_a] = cand.subgoal[chosen[hi_a]]
+    gap_bounds[hi_a] = cand.bounds[chosen[hi_a]]
+    side[hi_a] = np.where(side[hi_a] == 0, chosen_side[hi_a], side[hi_a])
+    q_nav[hi_a] = subgoal[hi_a]
+    if fixed_wing:
+        to_s = subgoal[hi_a] - q[hi_a]
+        ds_a = np.maximum(np.sqrt(np.sum(to_s * to_s, axis=1)), 1e-9)
+        sp_a = np.minimum(np.maximum(v[hi_a], v_min_m_s), v_ref_m_s)
+        p_nav[hi_a] = (sp_a / ds_a)[:, None] * to_s
+    else:
+        p_nav[hi_a] = 0.0
+    return True
+
+
 def _hold_passage_small(
     cand: avs.Candidates,
     chosen: IntArray,
@@ -1199,13 +1261,14 @@ class GuidanceLaw:
             # so a momentary clear view does not drop the latched side and flip it on the
             # next block (seen in the Monte Carlo: a side flip steered into an obstacle).
             hold = float(prm.extra.get("e1_hold_s", 1.0))
-            blocked_t = np.where(blocked & ctrl, t, state.blocked_t)
+            blocked_t = np.where(blocked if all_ctrl else blocked & ctrl, t, state.blocked_t)
             recent = (t - blocked_t) <= hold  # NaN (never blocked) compares False, quietly
             lm_mode = mode == esc.MODE_LM
             episode = ctrl & (blocked | recent | lm_mode)
-            side = np.where(episode & state.episode, state.side, 0).astype(np.intp)
-            e1_pick = np.full((n, 3), -1, dtype=np.intp)
-            if np.count_nonzero(episode):
+            side = np.where(episode & state.episode, state.side, 0).astype(np.intp, copy=False)
+            e1_pick = _full((n, 3), -1, np.intp)
+            n_episode = np.count_nonzero(episode)
+            if n_episode:
                 psi_ref = np.arctan2(to_goal[:, 1], to_goal[:, 0])
                 chosen, chosen_side, cand = self._choose(
                     q, psi, psi_ref, episode, side, e_pairs, e_centre, e_dlim, e_rav
@@ -1213,24 +1276,20 @@ class GuidanceLaw:
                 chosen, e1_pick = _hold_passage(
                     cand, chosen, psi_ref, side, episode & state.episode, state.e1_pick, prm
                 )
-                has = chosen >= 0
-                if np.count_nonzero(has):
-                    hi = _nz(has)
-                    subgoal[hi] = cand.subgoal[chosen[hi]]
-                    gap_bounds[hi] = cand.bounds[chosen[hi]]
-                    any_gap = True
-                    side[hi] = np.where(side[hi] == 0, chosen_side[hi], side[hi])
-                    q_nav[hi] = subgoal[hi]
-                    if self.plant == Plant.FW:
-                        to_s = subgoal[hi] - q[hi]
-                        ds = np.maximum(np.sqrt(np.sum(to_s * to_s, axis=1)), 1e-9)
-                        sp = np.minimum(np.maximum(v[hi], lim.v_min_m_s), prm.v_ref_m_s)
-                        p_nav[hi] = (sp / ds)[:, None] * to_s
-                    else:
-                        p_nav[hi] = 0.0
+                any_gap = follow_passages(
+                    chosen,
+                    chosen_side,
+                    cand,
+                    q,
+                    v,
+                    self.plant == Plant.FW,
+                    lim.v_min_m_s,
+                    prm.v_ref_m_s,
+                    (side, subgoal, gap_bounds, q_nav, p_nav),
+                )
             f_dis = (  # None: 1 for all (no episode, no E2 escape: the usual case)
                 np.where(episode | lm_mode, prm.f_dis, 1.0)
-                if np.count_nonzero(episode) or np.count_nonzero(lm_mode)
+                if n_episode or np.count_nonzero(lm_mode)
                 else None
             )
 

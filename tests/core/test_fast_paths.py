@@ -489,3 +489,40 @@ def test_small_hold_passage_equals_vectorised_on_random_candidates(
         kept += int(np.any(ref[0] != chosen))
         switched += int(np.any((ref[0] == chosen) & going_on & (held[:, 0] >= 0)))
     assert kept > 150 and switched > 300
+
+
+def test_small_follow_passages_equals_vectorised_on_random_choices(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    rng = np.random.default_rng(29)
+    steered = 0
+    for trial in range(1000):
+        q, centre, d_lim = _field(rng, trial)
+        n = q.shape[0]
+        psi_ref = rng.uniform(-4.0, 4.0, n)
+        cand = avs.candidates(
+            q, psi_ref, rng.random(n) < 0.9, _pairs(rng, trial, q, centre), centre, d_lim,
+            d_lim + 0.25, math.pi, 0.45, 5.0, 0.5, 2.0, 0.5,
+        )  # fmt: skip
+        chosen = _random_choice(rng, cand, n)
+        chosen_side = rng.choice([-1, 1], n).astype(np.intp)
+        v = rng.uniform(0.0, 8.0, n)
+        v[rng.random(n) < 0.2] = float(rng.choice([1.0, 2.0]))  # on the clamps
+        into = (
+            rng.integers(-1, 2, n).astype(np.intp), np.full((n, 2), np.nan),
+            np.full((n, 2), -1, dtype=np.intp), rng.normal(0.0, 3.0, (n, 2)),
+            rng.normal(0.0, 3.0, (n, 2)),
+        )  # fmt: skip
+        fixed_wing = bool(trial % 4)
+        mine, ref_into = tuple(a.copy() for a in into), tuple(a.copy() for a in into)
+        got = fl.follow_passages(chosen, chosen_side, cand, q, v, fixed_wing, 1.0, 2.0, mine)
+        with monkeypatch.context() as mp:
+            mp.setattr(fl, "_SMALL_FLEET_N", -1)
+            ref = fl.follow_passages(
+                chosen, chosen_side, cand, q, v, fixed_wing, 1.0, 2.0, ref_into
+            )
+        assert got == ref == bool(np.any(chosen >= 0)), trial
+        for a, b in zip(ref_into, mine, strict=True):
+            assert _bits(a) == _bits(b), trial
+        steered += int(got)
+    assert steered > 700
