@@ -35,6 +35,8 @@ _GROUP_STRIDE = 16.0  # > 3*pi: keeps per-aircraft cumulative maxima apart in on
 # a numpy call's ~1-3 us overhead, not arithmetic, is the cost (bench/bench_tick.py).
 SMALL_PAIR_LIMIT = 48
 SMALL_AIRCRAFT_LIMIT = 64
+# Up to this many aircraft the element-wise D11 filter and eqs 8-10 weights run in floats
+SMALL_ELEMENTWISE_N = 16
 
 
 @dataclass(frozen=True, slots=True)
@@ -435,6 +437,17 @@ def filter_transmission(p_f: FloatArray, p: FloatArray, dt_s: float, tau_s: floa
     if not (math.isfinite(dt_s) and dt_s >= 0.0) or not tau_s > 0.0:
         raise ValueError(f"filter_transmission: need dt >= 0 and tau > 0, got {dt_s}, {tau_s}")
     gain = min(1.0, dt_s / tau_s)
+    if (
+        isinstance(p_f, np.ndarray)
+        and isinstance(p, np.ndarray)
+        and p_f.ndim == 1
+        and p_f.shape == p.shape
+        and p_f.shape[0] <= SMALL_ELEMENTWISE_N
+        and p_f.dtype == np.float64
+        and p.dtype == np.float64
+    ):  # plain floats, the same operations (NaN <= 0 is False in both)
+        pairs = zip(p_f.tolist(), p.tolist(), strict=True)
+        return np.array([0.0 if b <= 0.0 else a + gain * (b - a) for a, b in pairs])
     out: FloatArray = np.asarray(p_f + gain * (p - p_f), dtype=np.float64)
     if out.ndim == 0:
         return np.where(p <= 0.0, 0.0, out)
@@ -453,3 +466,25 @@ def ltm_weights(
     w1 = 1.0 + k_p[:, 0] * p_f
     w23 = np.minimum(w_cap, 1.0 + k_p[:, 1:] / pf[:, None])  # w2 and w3 in one pass
     return w1, w23[:, 0], w23[:, 1]
+
+
+def ltm_weight_table(p_f: FloatArray, k_p: FloatArray, p_floor: float, w_cap: float) -> FloatArray:
+    """`ltm_weights` as one (N, 3) array of (w1, w2, w3) rows (eqs 8-10, D7).
+
+    Up to SMALL_ELEMENTWISE_N aircraft in plain floats (the same operations; NaN passes
+    through max and min as in numpy).
+    """
+    n = p_f.shape[0]
+    if n <= SMALL_ELEMENTWISE_N and p_floor > 0.0:
+        rows = []
+        for a, (k1, k2, k3) in zip(p_f.tolist(), k_p.tolist(), strict=True):
+            fl = p_floor if a < p_floor else a
+            w2, w3 = 1.0 + k2 / fl, 1.0 + k3 / fl
+            rows.append((1.0 + k1 * a, w_cap if w2 > w_cap else w2, w_cap if w3 > w_cap else w3))
+        return np.array(rows, dtype=np.float64).reshape(n, 3)
+    w1, w2, w3 = ltm_weights(p_f, k_p, p_floor, w_cap)
+    out = np.empty((n, 3))
+    out[:, 0] = w1
+    out[:, 1] = w2
+    out[:, 2] = w3
+    return out
