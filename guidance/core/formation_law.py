@@ -504,48 +504,6 @@ def _project_small(fx: float, fy: float, ex: float, ey: float) -> tuple[float, f
     return fx - m * ex, fy - m * ey
 
 
-def control_sum(
-    u_alpha: FloatArray,
-    u_beta: FloatArray,
-    q: FloatArray,
-    p: FloatArray,
-    q_nav: FloatArray,
-    p_nav: FloatArray,
-    prm: LawParams,
-    ctrl: BoolArray | None,
-) -> tuple[FloatArray, bool]:
-    """Eq 20: u = u_alpha + u_beta + u_gamma (u_gamma by `navigation_term`), 0 where not ctrl.
-
-    ctrl None: every aircraft is under control. Also returns whether some |u|^2 is above
-    U_ABS_MAX^2 or not a number. Up to _SMALL_FLEET_N aircraft in plain floats, bit for bit.
-    """
-    n = q.shape[0]
-    big = U_ABS_MAX * U_ABS_MAX
-    if n <= _SMALL_FLEET_N:
-        c1g, c2g = -prm.c1_gamma, prm.c2_gamma  # navigation_term: -c1g (q - q_nav) - c2g (.)
-        ctl = [True] * n if ctrl is None else ctrl.tolist()
-        rows = []
-        large = False
-        for (ax, ay), (bx, by), (qx, qy), (px, py), (nx, ny), (vx, vy), on in zip(
-            u_alpha.tolist(), u_beta.tolist(), q.tolist(), p.tolist(), q_nav.tolist(),
-            p_nav.tolist(), ctl, strict=True,
-        ):  # fmt: skip
-            if not on:
-                rows.append((0.0, 0.0))
-                continue
-            ux = (ax + bx) + (c1g * (qx - nx) - c2g * (px - vx))
-            uy = (ay + by) + (c1g * (qy - ny) - c2g * (py - vy))
-            rows.append((ux, uy))
-            if not ux * ux + uy * uy <= big:
-                large = True
-        return np.array(rows, dtype=np.float64).reshape(n, 2), large
-    u = u_alpha + u_beta + navigation_term(q, p, q_nav, p_nav, prm)
-    if ctrl is not None:
-        u = np.where(ctrl[:, None], u, 0.0)
-    u0, u1 = u[:, 0], u[:, 1]
-    return u, bool(not np.maximum.reduce(u0 * u0 + u1 * u1) <= big)
-
-
 def _fw_command_small(
     u: FloatArray,
     q: FloatArray,
@@ -1449,11 +1407,17 @@ class GuidanceLaw:
             u_beta[:, 0] += np.bincount(ii, weights=force[:, 0], minlength=n)
             u_beta[:, 1] += np.bincount(ii, weights=force[:, 1], minlength=n)
 
-        # u_gamma: navigation (eq 20), and u; `large`: u not finite (cannot happen by
-        # construction; never pass it on) or above U_ABS_MAX somewhere, one test for both
-        # (|u|^2 is NaN or inf if u is; sqrt is monotonic and sqrt(U_ABS_MAX^2) = U_ABS_MAX)
-        u, large = control_sum(u_alpha, u_beta, q, p, q_nav, p_nav, prm, None if all_ctrl else ctrl)
-        if large:  # the guarded computation, only then
+        # u_gamma: navigation (eq 20)
+        u_gamma = navigation_term(q, p, q_nav, p_nav, prm)
+
+        u = u_alpha + u_beta + u_gamma
+        if not all_ctrl:
+            u = np.where(ctrl[:, None], u, 0.0)
+        # not finite (cannot happen by construction; never pass it on) or above U_ABS_MAX:
+        # one test finds both (|u|^2 is NaN or inf if u is; sqrt is monotonic and
+        # sqrt(U_ABS_MAX^2) = U_ABS_MAX), the guarded computation runs only then
+        u0, u1 = u[:, 0], u[:, 1]
+        if not np.maximum.reduce(u0 * u0 + u1 * u1) <= U_ABS_MAX * U_ABS_MAX:
             if np.count_nonzero(np.isfinite(u)) != u.size:
                 u = np.nan_to_num(u, nan=0.0, posinf=U_ABS_MAX, neginf=-U_ABS_MAX)
             u_norm = np.sqrt(u[:, 0] ** 2 + u[:, 1] ** 2)

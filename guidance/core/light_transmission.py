@@ -35,7 +35,7 @@ _GROUP_STRIDE = 16.0  # > 3*pi: keeps per-aircraft cumulative maxima apart in on
 # a numpy call's ~1-3 us overhead, not arithmetic, is the cost (bench/bench_tick.py).
 SMALL_PAIR_LIMIT = 48
 SMALL_AIRCRAFT_LIMIT = 64
-# Up to this many aircraft the element-wise D11 filter and eqs 8-10 weights run in floats
+# Up to this many aircraft the eqs 8-10 weights run in floats (ltm_weight_table)
 SMALL_ELEMENTWISE_N = 16
 
 
@@ -437,17 +437,6 @@ def filter_transmission(p_f: FloatArray, p: FloatArray, dt_s: float, tau_s: floa
     if not (math.isfinite(dt_s) and dt_s >= 0.0) or not tau_s > 0.0:
         raise ValueError(f"filter_transmission: need dt >= 0 and tau > 0, got {dt_s}, {tau_s}")
     gain = min(1.0, dt_s / tau_s)
-    if (
-        isinstance(p_f, np.ndarray)
-        and isinstance(p, np.ndarray)
-        and p_f.ndim == 1
-        and p_f.shape == p.shape
-        and p_f.shape[0] <= SMALL_ELEMENTWISE_N
-        and p_f.dtype == np.float64
-        and p.dtype == np.float64
-    ):  # plain floats, the same operations (NaN <= 0 is False in both)
-        pairs = zip(p_f.tolist(), p.tolist(), strict=True)
-        return np.array([0.0 if b <= 0.0 else a + gain * (b - a) for a, b in pairs])
     out: FloatArray = np.asarray(p_f + gain * (p - p_f), dtype=np.float64)
     if out.ndim == 0:
         return np.where(p <= 0.0, 0.0, out)

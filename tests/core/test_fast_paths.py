@@ -528,51 +528,22 @@ def test_small_follow_passages_equals_vectorised_on_random_choices(
     assert steered > 700
 
 
-def test_small_filter_and_weight_table_equal_the_vectorised_forms(
+def test_small_weight_table_equals_the_vectorised_form(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     rng = np.random.default_rng(31)
     capped = 0
     for trial in range(1500):
         n = int(rng.integers(0, lt.SMALL_ELEMENTWISE_N + 1))
-        p = rng.uniform(0.0, 1.0, n)
-        p[rng.random(n) < 0.2] = 0.0  # a collision's P = 0 is applied at once
         p_f = rng.uniform(0.0, 1.0, n)
         p_f[rng.random(n) < 0.2] = float(rng.choice([0.0, 0.05, 1e-4]))  # at / under the floor
         k_p = rng.choice([0.0, 0.5, 2.0, 8.0], (n, 3))
-        dt, tau = float(rng.uniform(0.0, 0.3)), float(rng.choice([0.05, 0.2]))
         floor, cap = float(rng.choice([0.05, 0.2])), float(rng.choice([3.0, 20.0]))
-        got_f = lt.filter_transmission(p_f, p, dt, tau)
         got_w = lt.ltm_weight_table(p_f, k_p, floor, cap)
         with monkeypatch.context() as mp:
             mp.setattr(lt, "SMALL_ELEMENTWISE_N", -1)
-            ref_f = lt.filter_transmission(p_f, p, dt, tau)
             ref_w = lt.ltm_weight_table(p_f, k_p, floor, cap)
         cols = np.column_stack(lt.ltm_weights(p_f, k_p, floor, cap)) if n else np.zeros((0, 3))
-        assert _bits(ref_f) == _bits(got_f), trial
         assert _bits(ref_w) == _bits(got_w) == _bits(cols), trial
         capped += int(np.any(ref_w[:, 1:] == cap))
     assert capped > 300
-
-
-def test_small_control_sum_equals_vectorised(monkeypatch: pytest.MonkeyPatch) -> None:
-    from guidance.core.params import LawParams
-
-    prm = LawParams()
-    rng = np.random.default_rng(37)
-    large = 0
-    for trial in range(1500):
-        n = int(rng.integers(1, fl._SMALL_FLEET_N + 1))
-        arrs = [rng.normal(0.0, 3.0, (n, 2)) for _ in range(6)]  # u_alpha, u_beta, q, p, ...
-        if trial % 5 == 0:  # above U_ABS_MAX, or not finite
-            arrs[int(rng.integers(0, 2))][int(rng.integers(0, n))] = rng.choice(
-                [2e6, -7e5, np.inf, np.nan, 1e200]
-            )
-        ctrl = None if trial % 3 == 0 else rng.random(n) < 0.8
-        got = fl.control_sum(*arrs, prm, ctrl)
-        with monkeypatch.context() as mp, np.errstate(over="ignore", invalid="ignore"):
-            mp.setattr(fl, "_SMALL_FLEET_N", -1)
-            ref = fl.control_sum(*arrs, prm, ctrl)
-        assert _bits(ref[0]) == _bits(got[0]) and ref[1] is got[1], trial
-        large += int(ref[1])
-    assert 100 < large < 300
