@@ -24,6 +24,7 @@ from guidance.core.light_transmission import (
     TWO_PI,
     Pairs,
     cone,
+    cone_lists,
 )
 
 
@@ -515,8 +516,7 @@ def _candidates_small(
     sel = [j for j in range(pairs.k) if rl[il[j]]]
     if not sel:
         return _empty_candidates()
-    beta_a, alpha_a = cone(pairs, r_av)  # elementwise: the same values as on the subset
-    beta, alpha = beta_a.tolist(), alpha_a.tolist()
+    beta, alpha = cone_lists(pairs, r_av)  # elementwise: the same values as on the subset
     pr = psi_ref.tolist()
     # intervals (pair index, lo, hi) relative to psi_ref, the +-pi copies, clipped to the FOV
     src: list[int] = []

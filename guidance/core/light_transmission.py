@@ -82,10 +82,13 @@ def near_pairs(
         empty_i = np.zeros(0, dtype=np.intp)
         return Pairs(empty_i, empty_i.copy(), np.zeros((0, 2)), np.zeros(0))
     if n * m <= DENSE_PAIR_LIMIT:
-        d_all = q[:, None, :] - centre[None, :, :]
-        z2 = d_all[..., 0] * d_all[..., 0] + d_all[..., 1] * d_all[..., 1]
-        ii, oo = np.nonzero(z2 <= reach_m * reach_m)
-        return Pairs(ii, oo, d_all[ii, oo], np.sqrt(z2[ii, oo]))
+        # all n*m differences as rows (i, o) in row-major order; the selected rows keep it
+        d_all = (q[:, None, :] - centre[None, :, :]).reshape(-1, 2)
+        dx, dy = d_all[:, 0], d_all[:, 1]
+        z2 = dx * dx + dy * dy
+        k = (z2 <= reach_m * reach_m).nonzero()[0]
+        ii, oo = np.divmod(k, m)
+        return Pairs(ii, oo, d_all[k], np.sqrt(z2[k]))
     tree_q = cKDTree(q)
     tree_c = cKDTree(centre)
     sdm = tree_q.sparse_distance_matrix(tree_c, reach_m, output_type="ndarray")
@@ -103,6 +106,21 @@ def cone(pairs: Pairs, d_lim: FloatArray) -> tuple[FloatArray, FloatArray]:
     beta = np.arctan2(-pairs.d[:, 1], -pairs.d[:, 0])
     ratio = np.minimum(1.0, d_lim[pairs.o] / np.maximum(pairs.z, 1e-12))
     return beta, np.arcsin(ratio)
+
+
+def cone_lists(pairs: Pairs, d_lim: FloatArray) -> tuple[list[float], list[float]]:
+    """`cone` as lists of floats, its element-wise steps in floats (for the small paths).
+
+    arctan2 and arcsin stay in numpy, each on a new contiguous array as in `cone` (whose
+    -d[:, 1], -d[:, 0] and ratio are new arrays), since libm's results differ.
+    """
+    dv, zl, ol, dl = pairs.d.tolist(), pairs.z.tolist(), pairs.o.tolist(), d_lim.tolist()
+    beta = np.arctan2(np.array([-y for _, y in dv]), np.array([-x for x, _ in dv]))
+    ratio = []
+    for z, o in zip(zl, ol, strict=True):
+        x = dl[o] / (1e-12 if z < 1e-12 else z)  # min(1, d_lim / max(z, 1e-12))
+        ratio.append(1.0 if x > 1.0 else x)
+    return beta.tolist(), np.arcsin(np.array(ratio)).tolist()
 
 
 @dataclass(frozen=True, slots=True)
@@ -328,16 +346,8 @@ def _ltm_small(
         ol = pairs.o.tolist()
         zl = pairs.z.tolist()
         dl = d_lim.tolist()
-        # cone (eq 1, D10) with its element-wise steps in floats: arctan2 and arcsin in
-        # numpy, on contiguous arrays as there (-d[:, 1] and -d[:, 0] are new arrays)
-        dv = pairs.d.tolist()
-        beta_l = np.arctan2(np.array([-y for _, y in dv]), np.array([-x for x, _ in dv]))
-        ratio = []
-        for z, o in zip(zl, ol, strict=True):
-            x = dl[o] / (1e-12 if z < 1e-12 else z)
-            ratio.append(1.0 if x > 1.0 else x)
-        alpha_l = np.arcsin(np.array(ratio)).tolist()
-        lo = [(b - a) % TWO_PI for b, a in zip(beta_l.tolist(), alpha_l, strict=True)]
+        beta_l, alpha_l = cone_lists(pairs, d_lim)
+        lo = [(b - a) % TWO_PI for b, a in zip(beta_l, alpha_l, strict=True)]
         wd = [2.0 * a for a in alpha_l]
         order = sorted(range(k), key=lambda j: (il[j], lo[j]))
         cl = centre.tolist()

@@ -547,3 +547,13 @@ def test_small_weight_table_equals_the_vectorised_form(
         assert _bits(ref_w) == _bits(got_w) == _bits(cols), trial
         capped += int(np.any(ref_w[:, 1:] == cap))
     assert capped > 300
+
+
+def test_cone_lists_equal_the_cone_arrays() -> None:
+    rng = np.random.default_rng(41)
+    for trial in range(400):
+        q, centre, d_lim = _field(rng, trial)  # trial % 7 == 0: an aircraft at a centre
+        pairs = _pairs(rng, trial, q, centre)
+        beta, alpha = lt.cone(pairs, d_lim)
+        beta_l, alpha_l = lt.cone_lists(pairs, d_lim)
+        assert _bits(beta) == _bits(np.array(beta_l)) and _bits(alpha) == _bits(np.array(alpha_l))
