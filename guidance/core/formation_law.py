@@ -1550,37 +1550,71 @@ class GuidanceLaw:
         # obstacle), look for it in the +-pi view before giving the side up; a flip to the
         # other side asks a fixed-wing already committed to one side for a turn back across
         # the obstacle's face (seen in the Monte Carlo: contacts under turn-rate saturation)
-        flip = rows & (side != 0) & (chosen >= 0) & (chosen_side != side)
-        if prm.e1_keep_side and np.count_nonzero(flip) and pairs.k:
-            # only a flip whose turn cannot be flown: the minimum-radius turn circle on the
-            # side of the turn toward the new sub-goal cuts an obstacle's limit circle
-            turn = wrap(cand.direction[np.maximum(chosen, 0)] - psi)
-            r_turn = self.limits.r_min_m  # v / min(w_max, v / R_min) = R_min for v <= v_max
-            sgn = np.where(turn >= 0.0, r_turn, -r_turn)
-            turn_c = q + sgn[:, None] * np.column_stack((-np.sin(psi), np.cos(psi)))
-            k = _nz(flip[pairs.i])
-            pi_, po = pairs.i[k], pairs.o[k]
-            dc = turn_c[pi_] - centre[po]
-            cuts = dc[:, 0] ** 2 + dc[:, 1] ** 2 < (r_turn + d_lim[po]) ** 2
-            flip &= np.bincount(pi_[cuts], minlength=n) > 0
+        if n <= _SMALL_FLEET_N:  # the masks below from Python bools (~10 numpy calls fewer)
+            rl, chl = rows.tolist(), chosen.tolist()
+            flips = [
+                r and s != 0 and c >= 0 and cs != s
+                for r, s, c, cs in zip(rl, side.tolist(), chl, chosen_side.tolist(), strict=True)
+            ]
+            if prm.e1_keep_side and any(flips) and pairs.k:
+                flips = self._unflyable(
+                    np.array(flips), cand, chosen, q, psi, pairs, centre, d_lim
+                ).tolist()
+            else:
+                flips = [False] * n
+            retry_l = [r and (c < 0 or f) for r, c, f in zip(rl, chl, flips, strict=True)]
+            retry = np.array(retry_l, dtype=bool) if any(retry_l) else None
         else:
-            flip[:] = False
-        retry = rows & ((chosen < 0) | flip)
-        if np.count_nonzero(retry):
+            flip = rows & (side != 0) & (chosen >= 0) & (chosen_side != side)
+            if prm.e1_keep_side and np.count_nonzero(flip) and pairs.k:
+                flip = self._unflyable(flip, cand, chosen, q, psi, pairs, centre, d_lim)
+            else:
+                flip[:] = False
+            retry = rows & ((chosen < 0) | flip)
+            if not np.count_nonzero(retry):
+                retry = None
+        if retry is not None:
             back = find(retry, math.pi)
             ch2, cs2 = avs.select(back, n, psi, psi_ref, side, prm.tie_tolerance)
             off = cand.aircraft.shape[0]
-            cand = avs.Candidates(
-                np.concatenate((cand.aircraft, back.aircraft)),
-                np.concatenate((cand.kind, back.kind)),
-                np.concatenate((cand.direction, back.direction)),
-                np.concatenate((cand.p, back.p)),
-                np.concatenate((cand.subgoal, back.subgoal)),
-                np.concatenate((cand.admissible, back.admissible)),
-                np.concatenate((cand.width, back.width)),
-                np.concatenate((cand.bounds, back.bounds)),
-            )
-            use = retry & (ch2 >= 0) & ((chosen < 0) | (cs2 == side))
-            chosen = np.where(use, ch2 + off, chosen)
-            chosen_side = np.where(use, cs2, chosen_side)
+            if back.aircraft.shape[0]:  # else no row of ch2 is >= 0: nothing changes
+                cand = avs.Candidates(
+                    np.concatenate((cand.aircraft, back.aircraft)),
+                    np.concatenate((cand.kind, back.kind)),
+                    np.concatenate((cand.direction, back.direction)),
+                    np.concatenate((cand.p, back.p)),
+                    np.concatenate((cand.subgoal, back.subgoal)),
+                    np.concatenate((cand.admissible, back.admissible)),
+                    np.concatenate((cand.width, back.width)),
+                    np.concatenate((cand.bounds, back.bounds)),
+                )
+                use = retry & (ch2 >= 0) & ((chosen < 0) | (cs2 == side))
+                chosen = np.where(use, ch2 + off, chosen)
+                chosen_side = np.where(use, cs2, chosen_side)
         return chosen.astype(np.intp), chosen_side.astype(np.intp), cand
+
+    def _unflyable(
+        self,
+        flip: BoolArray,
+        cand: avs.Candidates,
+        chosen: IntArray,
+        q: FloatArray,
+        psi: FloatArray,
+        pairs: Pairs,
+        centre: FloatArray,
+        d_lim: FloatArray,
+    ) -> BoolArray:
+        """The side flips (rows of `flip`) whose turn cannot be flown (see `_choose`)."""
+        n = q.shape[0]
+        # only a flip whose turn cannot be flown: the minimum-radius turn circle on the
+        # side of the turn toward the new sub-goal cuts an obstacle's limit circle
+        turn = wrap(cand.direction[np.maximum(chosen, 0)] - psi)
+        r_turn = self.limits.r_min_m  # v / min(w_max, v / R_min) = R_min for v <= v_max
+        sgn = np.where(turn >= 0.0, r_turn, -r_turn)
+        turn_c = q + sgn[:, None] * np.column_stack((-np.sin(psi), np.cos(psi)))
+        k = _nz(flip[pairs.i])
+        pi_, po = pairs.i[k], pairs.o[k]
+        dc = turn_c[pi_] - centre[po]
+        cuts = dc[:, 0] ** 2 + dc[:, 1] ** 2 < (r_turn + d_lim[po]) ** 2
+        out: BoolArray = flip & (np.bincount(pi_[cuts], minlength=n) > 0)
+        return out

@@ -557,3 +557,38 @@ def test_cone_lists_equal_the_cone_arrays() -> None:
         beta, alpha = lt.cone(pairs, d_lim)
         beta_l, alpha_l = lt.cone_lists(pairs, d_lim)
         assert _bits(beta) == _bits(np.array(beta_l)) and _bits(alpha) == _bits(np.array(alpha_l))
+
+
+def test_choose_small_masks_equal_the_vectorised_masks(monkeypatch: pytest.MonkeyPatch) -> None:
+    from guidance.core.params import LawParams, Limits, Method, Plant
+    from guidance.core.scenario import Formation
+
+    rng = np.random.default_rng(43)
+    retried = 0
+    for trial in range(800):
+        q, centre, d_lim = _field(rng, trial)
+        n = q.shape[0]
+        law = fl.GuidanceLaw(
+            Formation(np.zeros((n, n)), np.zeros((n, 2)), 0, np.zeros(2)),
+            LawParams(e1_keep_side=bool(trial % 5)), Limits(), Method.LTM_APF, Plant.FW, 0.05,
+        )  # fmt: skip
+        psi_ref = rng.uniform(-4.0, 4.0, n)
+        psi = psi_ref + rng.normal(0.0, 1.5, n)
+        rows = rng.random(n) < 0.8
+        side = rng.integers(-1, 2, n).astype(np.intp)
+        pairs = _pairs(rng, trial, q, centre)
+        args = (q, psi, psi_ref, rows, side, pairs, centre, d_lim, d_lim + 0.25)
+        got = law._choose(*args)
+        with monkeypatch.context() as mp:
+            mp.setattr(fl, "_SMALL_FLEET_N", -1)
+            ref = law._choose(*args)
+        assert _bits(ref[0]) == _bits(got[0]) and _bits(ref[1]) == _bits(got[1]), trial
+        for f in CAND_FIELDS:
+            assert _same(getattr(ref[2], f), getattr(got[2], f)), (trial, f)
+        first = avs.select(
+            avs.candidates(q, psi_ref, rows, pairs, centre, d_lim, d_lim + 0.25, 0.5 * math.pi,
+                           0.45, 5.0, 0.5, 2.0, 0.5),
+            n, psi, psi_ref, side, law.params.tie_tolerance,
+        )[0]  # fmt: skip
+        retried += int(np.any(ref[0] != first))
+    assert retried > 100
