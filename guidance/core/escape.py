@@ -25,6 +25,9 @@ MODE_NONE = 0
 MODE_LM = 1  # E2: local-minimum escape
 MODE_NR = 2  # E3: non-reachable escape
 MODE_NAMES = ("none", "lm", "nr")
+# history_record's eq 11 counter and windowed_stuck in plain floats up to this many aircraft
+# (at N = 5 a numpy call's ~1 us, not arithmetic, is their cost: bench/bench_tick.py)
+_SMALL_N = 16
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,16 +77,26 @@ def history_record(h: StallHistory, q: FloatArray, lambda_tick_m: float) -> Stal
     sum_all = h.sum_all + q - buf[pos]
     sum_recent = h.sum_recent + q - buf[(pos - size // 2) % size]
     buf[pos] = q
-    step = q - h.q_prev
-    sx, sy = step[:, 0], step[:, 1]
-    still = np.sqrt(sx * sx + sy * sy) < lambda_tick_m
-    lit = np.where(still & (h.count > 0), h.lit_count + 1, 0)
+    n = q.shape[0]
+    if n <= _SMALL_N:  # eq 11's counter in floats: the same operations per aircraft
+        lit_l = []
+        for (x, y), (px, py), c, k in zip(
+            q.tolist(), h.q_prev.tolist(), h.count.tolist(), h.lit_count.tolist(), strict=True
+        ):
+            sx, sy = x - px, y - py
+            lit_l.append(k + 1 if math.sqrt(sx * sx + sy * sy) < lambda_tick_m and c > 0 else 0)
+        lit = np.array(lit_l, dtype=np.intp).reshape(n)
+    else:
+        step = q - h.q_prev
+        sx, sy = step[:, 0], step[:, 1]
+        still = np.sqrt(sx * sx + sy * sy) < lambda_tick_m
+        lit = np.where(still & (h.count > 0), h.lit_count + 1, 0).astype(np.intp, copy=False)
     return StallHistory(
         buf,
         h.count + 1,
         pos,
         buf[pos],  # a view of the copy of q just stored: no record writes into an old buf
-        lit.astype(np.intp, copy=False),
+        lit,
         sum_all,
         sum_recent,
     )
@@ -106,6 +119,17 @@ def windowed_stuck(h: StallHistory, lambda_w_m: float) -> BoolArray:
     n = h.count.shape[0]
     if h.pos < 0:
         return np.zeros(n, dtype=bool)
+    if n <= _SMALL_N:  # in floats: the same operations per aircraft
+        count = h.count.tolist()
+        if not any(c >= 2 * w for c in count):  # nobody has 2 T_w of history yet
+            return np.zeros(n, dtype=bool)
+        out = []
+        for c, (rx, ry), (ax, ay) in zip(
+            count, h.sum_recent.tolist(), h.sum_all.tolist(), strict=True
+        ):
+            dx, dy = (2.0 * rx - ax) / w, (2.0 * ry - ay) / w
+            out.append(c >= 2 * w and math.sqrt(dx * dx + dy * dy) < lambda_w_m)
+        return np.array(out, dtype=bool)
     full = h.count >= 2 * w
     if not np.count_nonzero(full):  # nobody has 2 T_w of history yet
         return full

@@ -592,3 +592,37 @@ def test_choose_small_masks_equal_the_vectorised_masks(monkeypatch: pytest.Monke
         )[0]  # fmt: skip
         retried += int(np.any(ref[0] != first))
     assert retried > 100
+
+
+def test_small_stall_history_equals_vectorised_along_random_walks(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from guidance.core import escape as esc
+
+    rng = np.random.default_rng(19)
+    stuck_seen = still_seen = 0
+    fields = ("buf", "count", "q_prev", "lit_count", "sum_all", "sum_recent")
+    for trial in range(60):
+        n = int(rng.integers(1, esc._SMALL_N + 1))
+        window = int(rng.integers(1, 6))
+        q = rng.uniform(-5.0, 5.0, (n, 2))
+        small = vec = esc.history_init(q, window)
+        speed = rng.choice([0.0, 0.01, 0.3], n)  # some aircraft (almost) still
+        for step in range(40):
+            q = q + speed[:, None] * rng.normal(0.0, 1.0, (n, 2))
+            lam, lam_w = float(rng.choice([0.005, 0.05])), float(rng.choice([0.02, 0.5]))
+            small = esc.history_record(small, q, lam)
+            got = esc.windowed_stuck(small, lam_w)
+            with monkeypatch.context() as mp:
+                mp.setattr(esc, "_SMALL_N", -1)
+                vec = esc.history_record(vec, q, lam)
+                ref = esc.windowed_stuck(vec, lam_w)
+            assert small.pos == vec.pos and _bits(got) == _bits(ref), (trial, step)
+            for f in fields:
+                assert _bits(getattr(small, f)) == _bits(getattr(vec, f)), (trial, step, f)
+            if step % 9 == 8:  # an escape's reset, as the law does it
+                mask = rng.random(n) < 0.5
+                small, vec = esc.history_reset(small, mask), esc.history_reset(vec, mask)
+            stuck_seen += int(got.any())
+            still_seen += int(np.any(small.lit_count > 2))
+    assert stuck_seen > 300 and still_seen > 300
