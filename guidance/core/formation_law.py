@@ -682,9 +682,14 @@ def duv_z_le(d: FloatArray, reach: float) -> BoolArray:
     return np.asarray(d[:, 0] ** 2 + d[:, 1] ** 2 <= reach * reach, dtype=bool)
 
 
-def _inter_pairs(q: FloatArray, present: BoolArray, reach: float) -> tuple[IntArray, IntArray]:
-    """Ordered pairs (i, j), i != j, of present aircraft within reach (dense or k-d tree)."""
-    idx = _nz(present)
+def _inter_pairs(
+    q: FloatArray, present: BoolArray, reach: float, idx: IntArray | None = None
+) -> tuple[IntArray, IntArray]:
+    """Ordered pairs (i, j), i != j, of present aircraft within reach (dense or k-d tree).
+
+    idx: the indices of the present aircraft, if known.
+    """
+    idx = _nz(present) if idx is None else idx
     n = idx.shape[0]
     if n < 2:
         e = np.zeros(0, dtype=np.intp)
@@ -1322,7 +1327,12 @@ class GuidanceLaw:
         sep_side = state.sep_side  # E4 sides: pairs no longer in range drop theirs (below)
         if np.count_nonzero(sep_side):
             sep_side = np.zeros((n, n), dtype=np.intp)
-        ii, jj = _inter_pairs(q, act, max(reach_u, prm.sep_range_m) if sep_on else reach_u)
+        ii, jj = _inter_pairs(
+            q,
+            act,
+            max(reach_u, prm.sep_range_m) if sep_on else reach_u,
+            self._all_index if act is self._all_active else None,
+        )
         if ii.size:
             keep = ctrl[ii]
             ii, jj = ii[keep], jj[keep]
