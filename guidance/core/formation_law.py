@@ -422,44 +422,45 @@ def _obstacle_repulsion_small(
     The same IEEE operations per pair in the same order (potential_fields.barrier_force,
     bump_s and unit_normals, escape.nr_projection; a sum over the 2 columns is a + b, and
     np.bincount adds the pairs in order from 0.0); exp, expm1 and cos stay in numpy, one
-    call each over the pairs, since libm's results differ in the last bit.
+    call each, since libm's results differ in the last bit. A pair outside its repulsion
+    domain (s > rho0: barrier force 0, bump h(s) = 0, as s/rho0 >= 1 and cos(pi) = -1)
+    adds a signed zero to a sum that starts at +0.0, so it is skipped.
     """
     n = q.shape[0]
-    k = pairs.k
-    if not k:
+    if not pairs.k:
         return np.zeros((n, 2)), np.zeros(n, dtype=bool)
-    ub = [[0.0, 0.0] for _ in range(n)]
-    rep = [False] * n
-    il, ol = pairs.i.tolist(), pairs.o.tolist()
-    dvec, zl = pairs.d.tolist(), pairs.z.tolist()
-    dll, w2l = d_lim.tolist(), w2.tolist()
-    b0, c0, rho0 = prm.b0_bar, prm.c0_m, prm.rho0_m
-    # per pair: s (eq 9), x = s_eff / c for barrier_phi (s_eff = max(s, S_EFF_MIN_M)), and
-    # the bump's cosine argument for the pairs on the cosine (bump_s)
-    s_l, neg_x, on_cos, cos_arg = [], [], [], []
-    for j in range(k):
-        s = zl[j] - dll[ol[j]]
-        s_l.append(s)
-        neg_x.append(-((S_EFF_MIN_M if s < S_EFF_MIN_M else s) / c0))
-        sr = s / rho0
-        if sr >= 0.5 and sr <= 1.0:
-            on_cos.append(j)
-            cos_arg.append(math.pi * (sr - 0.5) / 0.5)
-    nx_arr = np.array(neg_x)
+    ol, zl, dll = pairs.o.tolist(), pairs.z.tolist(), d_lim.tolist()
+    rho0 = prm.rho0_m
+    s_all = [z - dll[o] for z, o in zip(zl, ol, strict=True)]  # eq 9's s per pair
+    dom = [(j, s) for j, s in enumerate(s_all) if s <= rho0]
+    if not dom:
+        return np.zeros((n, 2)), np.zeros(n, dtype=bool)
+    il, dvec, w2l = pairs.i.tolist(), pairs.d.tolist(), w2.tolist()
+    b0, c0 = prm.b0_bar, prm.c0_m
+    # eq 9 (barrier_phi): x = s_eff / c, s_eff = max(s, S_EFF_MIN_M); eqs 32-33 (bump_s):
+    # the cosine's argument for the pairs on it
+    nx_arr = np.array([-((S_EFF_MIN_M if s < S_EFF_MIN_M else s) / c0) for _, s in dom])
     em1, ex = np.expm1(nx_arr).tolist(), np.exp(nx_arr).tolist()
+    on_cos = [m for m, (_, s) in enumerate(dom) if s / rho0 >= 0.5]
+    cos_l = (
+        np.cos(np.array([math.pi * (dom[m][1] / rho0 - 0.5) / 0.5 for m in on_cos])).tolist()
+        if on_cos
+        else []
+    )
+    mid = dict(zip(on_cos, cos_l, strict=True))
     phi_rho = _phi_scalar_cached(rho0, b0, c0)
-    mid = dict(zip(on_cos, np.cos(np.array(cos_arg)).tolist(), strict=True)) if on_cos else {}
     mode_l = mode.tolist() if mode is not None else None
     gb = gap_bounds.tolist() if gap_bounds is not None else None
     pl, pnl = p.tolist(), p_nav.tolist()
     c1b, c2b = prm.c1_beta, prm.c2_beta
-    for j in range(k):
-        i, o, s, z = il[j], ol[j], s_l[j], zl[j]
+    ub = [[0.0, 0.0] for _ in range(n)]
+    rep = [False] * n
+    for m, (j, _) in enumerate(dom):
+        i, o, z = il[j], ol[j], zl[j]
         dx, dy = dvec[j]
         nx, ny = (dx / z, dy / z) if z > 0.0 else (0.0, 0.0)  # unit_normals
-        om = -em1[j]
-        bf = ((b0 / c0) * ex[j]) / (om * om) - phi_rho if s <= rho0 else 0.0
-        mag = c1b * w2l[i] * bf
+        om = -em1[m]
+        mag = c1b * w2l[i] * (((b0 / c0) * ex[m]) / (om * om) - phi_rho)
         fx, fy = mag * nx, mag * ny
         if mode_l is not None and mode_l[i] == esc.MODE_NR:
             gx, gy = goals[i].tolist()
@@ -477,17 +478,15 @@ def _obstacle_repulsion_small(
             tx, ty = sx - qx, sy - qy
             ds = max(math.sqrt(tx * tx + ty * ty), 1e-9)
             fx, fy = _project_small(fx, fy, tx / ds, ty / ds)
-        sr = s / rho0
-        h = 1.0 if sr < 0.5 else (0.5 * (1.0 + mid[j]) if sr <= 1.0 else 0.0)
+        h = 0.5 * (1.0 + mid[m]) if m in mid else 1.0  # s/rho0 < 0.5: h = 1
         px, py = pl[i]
-        qx_, qy_ = pnl[i]
-        radial = nx * (px - qx_) + ny * (py - qy_)
+        vx, vy = pnl[i]
+        radial = nx * (px - vx) + ny * (py - vy)
         damp = c2b * h * radial
         row = ub[i]
         row[0] += fx - damp * nx
         row[1] += fy - damp * ny
-        if s <= rho0:
-            rep[i] = True
+        rep[i] = True
     return np.array(ub, dtype=np.float64), np.array(rep, dtype=bool)
 
 
