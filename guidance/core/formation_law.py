@@ -786,6 +786,52 @@ def _hold_passage(
     return out, pick
 
 
+def e1_episodes(
+    blocked: BoolArray,
+    ctrl: BoolArray | None,
+    t: float,
+    hold_s: float,
+    mode: IntArray,
+    state: LawState,
+) -> tuple[FloatArray, BoolArray, IntArray, int, bool]:
+    """E1's episodes at t: (blocked_t, episode, side, episode count, any E2 escape).
+
+    An aircraft under control (ctrl None: all) is in an episode while its look-ahead is
+    blocked, for hold_s after it last was (hysteresis, extension: a momentary clear view
+    does not drop the latched side), or in an E2 escape; the latched side carries over
+    only within an episode that goes on. Up to _SMALL_FLEET_N aircraft in plain Python.
+    """
+    n = blocked.shape[0]
+    if n <= _SMALL_FLEET_N:
+        bl = blocked.tolist()
+        cl = [True] * n if ctrl is None else ctrl.tolist()
+        lm = [m == esc.MODE_LM for m in mode.tolist()]
+        bt = [t if b and c else x for b, c, x in zip(bl, cl, state.blocked_t.tolist(), strict=True)]
+        # t - NaN (never blocked) <= hold is False, as in numpy
+        ep = [
+            c and (b or (t - x) <= hold_s or m) for c, b, x, m in zip(cl, bl, bt, lm, strict=True)
+        ]
+        sd = [
+            s if e and e0 else 0
+            for e, e0, s in zip(ep, state.episode.tolist(), state.side.tolist(), strict=True)
+        ]
+        return (
+            np.array(bt, dtype=np.float64),
+            np.array(ep, dtype=bool),
+            np.array(sd, dtype=np.intp),
+            sum(ep),
+            any(lm),
+        )
+    blocked_t = np.where(blocked if ctrl is None else blocked & ctrl, t, state.blocked_t)
+    recent = (t - blocked_t) <= hold_s  # NaN (never blocked) compares False, quietly
+    lm_mode = mode == esc.MODE_LM
+    episode = blocked | recent | lm_mode
+    if ctrl is not None:
+        episode &= ctrl
+    side = np.where(episode & state.episode, state.side, 0).astype(np.intp, copy=False)
+    return blocked_t, episode, side, int(np.count_nonzero(episode)), bool(np.count_nonzero(lm_mode))
+
+
 def follow_passages(
     chosen: IntArray,
     chosen_side: IntArray,
@@ -1264,13 +1310,10 @@ class GuidanceLaw:
             # so a momentary clear view does not drop the latched side and flip it on the
             # next block (seen in the Monte Carlo: a side flip steered into an obstacle).
             hold = float(prm.extra.get("e1_hold_s", 1.0))
-            blocked_t = np.where(blocked if all_ctrl else blocked & ctrl, t, state.blocked_t)
-            recent = (t - blocked_t) <= hold  # NaN (never blocked) compares False, quietly
-            lm_mode = mode == esc.MODE_LM
-            episode = ctrl & (blocked | recent | lm_mode)
-            side = np.where(episode & state.episode, state.side, 0).astype(np.intp, copy=False)
+            blocked_t, episode, side, n_episode, any_lm = e1_episodes(
+                blocked, None if all_ctrl else ctrl, t, hold, mode, state
+            )
             e1_pick = _full((n, 3), -1, np.intp)
-            n_episode = np.count_nonzero(episode)
             if n_episode:
                 psi_ref = np.arctan2(to_goal[:, 1], to_goal[:, 0])
                 chosen, chosen_side, cand = self._choose(
@@ -1291,8 +1334,8 @@ class GuidanceLaw:
                     (side, subgoal, gap_bounds, q_nav, p_nav),
                 )
             f_dis = (  # None: 1 for all (no episode, no E2 escape: the usual case)
-                np.where(episode | lm_mode, prm.f_dis, 1.0)
-                if n_episode or np.count_nonzero(lm_mode)
+                np.where(episode | (mode == esc.MODE_LM), prm.f_dis, 1.0)
+                if n_episode or any_lm
                 else None
             )
 

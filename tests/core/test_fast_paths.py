@@ -626,3 +626,33 @@ def test_small_stall_history_equals_vectorised_along_random_walks(
             stuck_seen += int(got.any())
             still_seen += int(np.any(small.lit_count > 2))
     assert stuck_seen > 300 and still_seen > 300
+
+
+def test_small_e1_episodes_equal_vectorised(monkeypatch: pytest.MonkeyPatch) -> None:
+    from types import SimpleNamespace
+
+    rng = np.random.default_rng(47)
+    held = 0
+    for trial in range(1500):
+        n = int(rng.integers(1, fl._SMALL_FLEET_N + 1))
+        t = float(rng.uniform(0.0, 20.0))
+        blocked_t = t - rng.choice([0.0, 0.5, 1.0, 1.5, 3.0], n)
+        blocked_t[rng.random(n) < 0.3] = np.nan  # never blocked
+        state = SimpleNamespace(
+            blocked_t=blocked_t,
+            episode=rng.random(n) < 0.5,
+            side=rng.integers(-1, 2, n).astype(np.intp),
+        )
+        blocked = rng.random(n) < 0.3
+        mode = rng.choice([0, 0, 0, 1, 2], n).astype(np.intp)
+        ctrl = None if trial % 3 == 0 else rng.random(n) < 0.8
+        hold = float(rng.choice([0.5, 1.0]))
+        got = fl.e1_episodes(blocked, ctrl, t, hold, mode, state)  # type: ignore[arg-type]
+        with monkeypatch.context() as mp:
+            mp.setattr(fl, "_SMALL_FLEET_N", -1)
+            ref = fl.e1_episodes(blocked, ctrl, t, hold, mode, state)  # type: ignore[arg-type]
+        for a, b in zip(ref[:3], got[:3], strict=True):
+            assert _bits(a) == _bits(b), trial
+        assert ref[3:] == got[3:], trial
+        held += int(np.any(ref[1] & ~blocked))
+    assert held > 500
