@@ -986,12 +986,17 @@ class GuidanceLaw:
         self._kp_boost = np.array(params.k_p_boost, dtype=np.float64)
         self._goals_memo: tuple[Formation, FloatArray] | None = None
         self._deg_memo: tuple[FloatArray, FloatArray] | None = None
+        self._target_memo: tuple[Formation, FloatArray] | None = None
         self._obstacles_memo: tuple[Obstacles, FloatArray, FloatArray, FloatArray] | None = None
         n = formation.n
         self._all_active = np.ones(n, dtype=bool)
         self._all_index = np.arange(n, dtype=np.intp)
-        self._all_active.setflags(write=False)
-        self._all_index.setflags(write=False)
+        self._no_subgoal = _full((n, 2), np.nan)
+        self._no_bounds = _full((n, 2), -1, np.intp)
+        self._no_pick = _full((n, 3), -1, np.intp)
+        for a in (self._all_active, self._all_index, self._no_subgoal, self._no_bounds):
+            a.setflags(write=False)
+        self._no_pick.setflags(write=False)
 
     def with_formation(self, formation: Formation) -> GuidanceLaw:
         """The same law for a changed target, offsets or graph (same number of aircraft)."""
@@ -1126,12 +1131,20 @@ class GuidanceLaw:
             state.source_adjacency is f.adjacency
             or np.array_equal(state.source_adjacency, f.adjacency)
         )
-        if not (same_graph and act.tolist() == state.active.tolist()):
+        if not (same_graph and (act is state.active or act.tolist() == state.active.tolist())):
             adjacency = reform_adjacency(f.adjacency, act, f.leader)
 
         # navigation point (re-anchored if the target changed)
         gamma_anchor, gamma_anchor_t = state.gamma_anchor, state.gamma_anchor_t
-        if state.gamma_target.tolist() != np.asarray(f.target, dtype=np.float64).tolist():
+        target = self._target_memo  # (formation, its target as the states' read-only copy)
+        if target is None or target[0] is not f:
+            target_copy = np.array(f.target, dtype=np.float64)
+            target_copy.setflags(write=False)
+            target = self._target_memo = (f, target_copy)
+        # a state this law made for this formation holds that copy: the same target
+        if state.gamma_target is not target[1] and (
+            state.gamma_target.tolist() != np.asarray(f.target, dtype=np.float64).tolist()
+        ):
             qg_now, _, _ = self.gamma(state, state.t if not first else t)
             gamma_anchor, gamma_anchor_t = qg_now, (state.t if not first else t)
             state = replace(
@@ -1264,8 +1277,8 @@ class GuidanceLaw:
             side = np.zeros(n, dtype=np.intp)
             f_dis = None  # 1 for all
             e1_pick = state.e1_pick
-        subgoal = _full((n, 2), np.nan)
-        gap_bounds = _full((n, 2), -1, np.intp)
+        # no sub-goals, no gap bounds: the law's read-only arrays, copied if E1 sets some
+        subgoal, gap_bounds = self._no_subgoal, self._no_bounds
         any_gap = False  # gap_bounds still all -1 (no pair can be `through` a gap)
         blocked_t = state.blocked_t
         sep_on = ltm_apf and prm.sep_enabled
@@ -1313,8 +1326,9 @@ class GuidanceLaw:
             blocked_t, episode, side, n_episode, any_lm = e1_episodes(
                 blocked, None if all_ctrl else ctrl, t, hold, mode, state
             )
-            e1_pick = _full((n, 3), -1, np.intp)
+            e1_pick = self._no_pick
             if n_episode:
+                subgoal, gap_bounds = subgoal.copy(), gap_bounds.copy()
                 psi_ref = np.arctan2(to_goal[:, 1], to_goal[:, 0])
                 chosen, chosen_side, cand = self._choose(
                     q, psi, psi_ref, episode, side, e_pairs, e_centre, e_dlim, e_rav
@@ -1517,7 +1531,7 @@ class GuidanceLaw:
             t=float(t),
             gamma_anchor=gamma_anchor,
             gamma_anchor_t=gamma_anchor_t,
-            gamma_target=np.array(f.target, dtype=np.float64),
+            gamma_target=target[1],
             p_f=p_f,
             arrived=arrived,
             arrival_t=arrival_t,
