@@ -114,7 +114,13 @@ def cone_lists(pairs: Pairs, d_lim: FloatArray) -> tuple[list[float], list[float
     arctan2 and arcsin stay in numpy, each on a new contiguous array as in `cone` (whose
     -d[:, 1], -d[:, 0] and ratio are new arrays), since libm's results differ.
     """
-    dv, zl, ol, dl = pairs.d.tolist(), pairs.z.tolist(), pairs.o.tolist(), d_lim.tolist()
+    return _cone_of_lists(pairs.d.tolist(), pairs.z.tolist(), pairs.o.tolist(), d_lim.tolist())
+
+
+def _cone_of_lists(
+    dv: list[list[float]], zl: list[float], ol: list[int], dl: list[float]
+) -> tuple[list[float], list[float]]:
+    """`cone_lists` of the pairs' d, z, o and d_lim as lists."""
     beta = np.arctan2(np.array([-y for _, y in dv]), np.array([-x for x, _ in dv]))
     ratio = []
     for z, o in zip(zl, ol, strict=True):
@@ -346,11 +352,11 @@ def _ltm_small(
         ol = pairs.o.tolist()
         zl = pairs.z.tolist()
         dl = d_lim.tolist()
-        beta_l, alpha_l = cone_lists(pairs, d_lim)
+        beta_l, alpha_l = _cone_of_lists(pairs.d.tolist(), zl, ol, dl)
         lo = [(b - a) % TWO_PI for b, a in zip(beta_l, alpha_l, strict=True)]
         wd = [2.0 * a for a in alpha_l]
-        order = sorted(range(k), key=lambda j: (il[j], lo[j]))
-        cl = centre.tolist()
+        order = [0] if k == 1 else sorted(range(k), key=lambda j: (il[j], lo[j]))
+        cl: list[list[float]] | None = None  # the centres, when a gap's segment needs them
         ql = q.tolist()
         hl = heading.tolist()
         g0 = 0
@@ -405,6 +411,8 @@ def _ltm_small(
                 if oa == ob:
                     value = zl[pa]
                 else:
+                    if cl is None:
+                        cl = centre.tolist()
                     ca0, ca1 = cl[oa]
                     seg0, seg1 = cl[ob][0] - ca0, cl[ob][1] - ca1
                     qi0, qi1 = ql[ai]
