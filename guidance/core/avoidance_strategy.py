@@ -541,7 +541,7 @@ def _candidates_small(
         return _empty_candidates()
     ai_l = [il[j] for j in src]
     # _linear_sectors: per aircraft, merged intervals; sectors in order low-open, gaps, up-open
-    order = sorted(range(n_int), key=lambda x: (ai_l[x], lo_l[x]))
+    order = [0] if n_int == 1 else sorted(range(n_int), key=lambda x: (ai_l[x], lo_l[x]))
     air: list[int] = []
     lower: list[int] = []
     upper: list[int] = []
@@ -592,7 +592,7 @@ def _candidates_small(
         g0 = g1
     c_n = len(air)
     width = [b - a for a, b in zip(start, stop, strict=True)]
-    ql, cl, dl, ol = q.tolist(), centre.tolist(), d_lim.tolist(), pairs.o.tolist()
+    ql, ol = q.tolist(), pairs.o.tolist()
     zl, ravl = pairs.z.tolist(), r_av.tolist()
     direction = [0.0] * c_n
     subgoal = [(0.0, 0.0)] * c_n
@@ -601,6 +601,7 @@ def _candidates_small(
     expo = [0.0] * c_n  # the distance factor's exponent per row
     gaps = [r for r in range(c_n) if kind[r] == KIND_GAP]
     if gaps:
+        cl, dl = centre.tolist(), d_lim.tolist()  # (only the gaps need them)
         geo = []
         at_y: list[float] = []
         at_x: list[float] = []
