@@ -36,6 +36,14 @@ Where this departs from or extends the spec (each found by a failing case, see c
 - u is capped by norm at U_ABS_MAX before the saturations (numerics only).
 E1's refinements, E4 and E5 act in `ltm-apf` only: `apf` and `ltm-literal` fly bit for bit
 as before them.
+
+Speed (no effect on results): at N = 5 a numpy call's ~1 us overhead, not arithmetic, is
+the cost of a tick, so the element-wise blocks (fw_command, obstacle_repulsion,
+e1_episodes, follow_passages, _hold_passage, _choose's masks) have plain-float paths for
+up to _SMALL_FLEET_N aircraft that do the same IEEE operations in the same order
+(tests/core/test_fast_paths.py holds them to the vectorised forms, bit for bit). Arrays a
+tick returns in its LawState are never written afterwards: unchanged ones are shared with
+the next state, and the law's constant ones (all active, no sub-goals) are read-only.
 """
 
 from __future__ import annotations

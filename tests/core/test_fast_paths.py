@@ -2,8 +2,12 @@
 
 At N = 5 a numpy call's overhead, not arithmetic, is the cost of a tick, so the LTM, the E1
 look-ahead, the E1 candidates and the Situation-3 selection have plain-float versions used
-below SMALL_PAIR_LIMIT pairs; the vectorised versions (used above it) are the reference
-here: on random inputs and on every state along the S1 mission, all outputs must be equal.
+below SMALL_PAIR_LIMIT pairs, and so do the law's FW setpoints (fw_command), obstacle
+repulsion, E1 episodes / passage hold / sub-goal steering, _choose's masks, the weights
+table and the stall history below their small-fleet limits (formation_law._SMALL_FLEET_N,
+light_transmission.SMALL_ELEMENTWISE_N, escape._SMALL_N); the vectorised versions (used
+above them) are the reference here: on random inputs (and, for the first four, on every
+state along the S1 mission) all outputs must be equal, bit for bit.
 vehicle_sim.world's fw_steps (k steps in one call) and contacts are checked against k
 fw_step calls and a plain double loop.
 """
