@@ -1218,7 +1218,7 @@ class GuidanceLaw:
         mode, mode_t0, k_p = state.mode, state.mode_t0, state.k_p
         stalls, escapes = state.stalls, state.escapes
         exit_now = np.zeros(n, dtype=bool)
-        if boosting and np.count_nonzero(mode != esc.MODE_NONE):
+        if boosting and np.count_nonzero(mode):  # mode != MODE_NONE (which is 0)
             mode, mode_t0, k_p = mode.copy(), mode_t0.copy(), k_p.copy()
             in_esc = ctrl & (mode != esc.MODE_NONE)
             age = t - mode_t0
@@ -1248,10 +1248,12 @@ class GuidanceLaw:
                 stuck = stuck | esc.windowed_stuck(history, prm.lambda_w_m)
         else:
             stuck = esc.windowed_stuck(history, prm.lambda_w_m)
-        if np.count_nonzero(stuck):  # else it stays all False
+        n_stuck = np.count_nonzero(stuck)
+        if n_stuck:  # else it stays all False
             stuck = stuck & ctrl & (mode == esc.MODE_NONE) & ~exit_now
-        ever_stuck = state.ever_stuck | stuck
-        if np.count_nonzero(stuck):
+            n_stuck = np.count_nonzero(stuck)
+        ever_stuck = state.ever_stuck | stuck if n_stuck else state.ever_stuck
+        if n_stuck:
             stall_i = _nz(stuck)
             stalls, escapes = stalls.copy(), escapes.copy()
             if mode is state.mode:
@@ -1272,7 +1274,7 @@ class GuidanceLaw:
         w1, w2, w3 = weights[:, 0], weights[:, 1], weights[:, 2]
 
         # navigation reference (D5, D22)
-        q_nav = q_gamma[None, :] + f.eps
+        q_nav = f.eps + q_gamma  # (N, 2)
         p_nav = np.empty((n, 2))
         p_nav[:] = p_gamma
         if self.plant == Plant.FW and gamma_stopped:

@@ -603,6 +603,7 @@ def test_small_stall_history_equals_vectorised_along_random_walks(
 ) -> None:
     from guidance.core import escape as esc
 
+    assert esc.MODE_NONE == 0  # the tick counts the aircraft in an escape as nonzero modes
     rng = np.random.default_rng(19)
     stuck_seen = still_seen = 0
     fields = ("buf", "count", "q_prev", "lit_count", "sum_all", "sum_recent")
