@@ -444,8 +444,8 @@ def _ltm_small(
         for i, x in zip(seen, xi, strict=True):
             p[i] = min(max(angle[i], 0.0), TWO_PI) / TWO_PI * x
     # three arrays made, their rows handed out (each row is its own contiguous memory)
-    fl = np.array((p, angle, dr, start), dtype=np.float64).reshape(4, n)
-    ix = np.array((a_idx, b_idx, count), dtype=np.intp).reshape(3, n)
+    fl = np.array(p + angle + dr + start, dtype=np.float64).reshape(4, n)  # (flat: cheaper)
+    ix = np.array(a_idx + b_idx + count, dtype=np.intp).reshape(3, n)
     sector = FreeSector(fl[1], ix[0], ix[1], fl[3], ix[2])
     return LtmResult(fl[0], fl[1], fl[2], ix[2], np.array(collided, dtype=bool), sector)
 
