@@ -801,13 +801,16 @@ def e1_episodes(
     hold_s: float,
     mode: IntArray,
     state: LawState,
-) -> tuple[FloatArray, BoolArray, IntArray, int, bool]:
-    """E1's episodes at t: (blocked_t, episode, side, episode count, any E2 escape).
+    f_dis: float,
+) -> tuple[FloatArray, BoolArray, IntArray, BoolArray, int, FloatArray | None]:
+    """E1's episodes at t: (blocked_t, episode, side, going_on, episode count, f_dis).
 
     An aircraft under control (ctrl None: all) is in an episode while its look-ahead is
     blocked, for hold_s after it last was (hysteresis, extension: a momentary clear view
     does not drop the latched side), or in an E2 escape; the latched side carries over
-    only within an episode that goes on. Up to _SMALL_FLEET_N aircraft in plain Python.
+    only within an episode that goes on (going_on: in one now and at the last tick).
+    f_dis per aircraft (D19: f_dis in an episode or E2 escape, else 1), None if 1 for all.
+    Up to _SMALL_FLEET_N aircraft in plain Python.
     """
     n = blocked.shape[0]
     if n <= _SMALL_FLEET_N:
@@ -819,16 +822,20 @@ def e1_episodes(
         ep = [
             c and (b or (t - x) <= hold_s or m) for c, b, x, m in zip(cl, bl, bt, lm, strict=True)
         ]
-        sd = [
-            s if e and e0 else 0
-            for e, e0, s in zip(ep, state.episode.tolist(), state.side.tolist(), strict=True)
-        ]
+        on = [e and e0 for e, e0 in zip(ep, state.episode.tolist(), strict=True)]
+        sd = [s if o else 0 for o, s in zip(on, state.side.tolist(), strict=True)]
+        fd = (
+            np.array([f_dis if e or m else 1.0 for e, m in zip(ep, lm, strict=True)])
+            if any(ep) or any(lm)
+            else None
+        )
         return (
             np.array(bt, dtype=np.float64),
             np.array(ep, dtype=bool),
             np.array(sd, dtype=np.intp),
+            np.array(on, dtype=bool),
             sum(ep),
-            any(lm),
+            fd,
         )
     blocked_t = np.where(blocked if ctrl is None else blocked & ctrl, t, state.blocked_t)
     recent = (t - blocked_t) <= hold_s  # NaN (never blocked) compares False, quietly
@@ -836,8 +843,13 @@ def e1_episodes(
     episode = blocked | recent | lm_mode
     if ctrl is not None:
         episode &= ctrl
-    side = np.where(episode & state.episode, state.side, 0).astype(np.intp, copy=False)
-    return blocked_t, episode, side, int(np.count_nonzero(episode)), bool(np.count_nonzero(lm_mode))
+    going_on = episode & state.episode
+    side = np.where(going_on, state.side, 0).astype(np.intp, copy=False)
+    n_episode = int(np.count_nonzero(episode))
+    fd_a = (
+        np.where(episode | lm_mode, f_dis, 1.0) if n_episode or np.count_nonzero(lm_mode) else None
+    )
+    return blocked_t, episode, side, going_on, n_episode, fd_a
 
 
 def follow_passages(
@@ -1333,8 +1345,9 @@ class GuidanceLaw:
             # so a momentary clear view does not drop the latched side and flip it on the
             # next block (seen in the Monte Carlo: a side flip steered into an obstacle).
             hold = float(prm.extra.get("e1_hold_s", 1.0))
-            blocked_t, episode, side, n_episode, any_lm = e1_episodes(
-                blocked, None if all_ctrl else ctrl, t, hold, mode, state
+            # f_dis None: 1 for all (no episode, no E2 escape: the usual case)
+            blocked_t, episode, side, going_on, n_episode, f_dis = e1_episodes(
+                blocked, None if all_ctrl else ctrl, t, hold, mode, state, prm.f_dis
             )
             e1_pick = self._no_pick
             if n_episode:
@@ -1344,7 +1357,7 @@ class GuidanceLaw:
                     q, psi, psi_ref, episode, side, e_pairs, e_centre, e_dlim, e_rav
                 )
                 chosen, e1_pick = _hold_passage(
-                    cand, chosen, psi_ref, side, episode & state.episode, state.e1_pick, prm
+                    cand, chosen, psi_ref, side, going_on, state.e1_pick, prm
                 )
                 any_gap = follow_passages(
                     chosen,
@@ -1357,11 +1370,6 @@ class GuidanceLaw:
                     prm.v_ref_m_s,
                     (side, subgoal, gap_bounds, q_nav, p_nav),
                 )
-            f_dis = (  # None: 1 for all (no episode, no E2 escape: the usual case)
-                np.where(episode | (mode == esc.MODE_LM), prm.f_dis, 1.0)
-                if n_episode or any_lm
-                else None
-            )
 
         # u_alpha: consensus with the graph (eq 20, D2-D4, D19)
         deg = self._deg_memo  # the adjacency's row sums, made again when it is re-formed

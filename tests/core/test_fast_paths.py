@@ -637,7 +637,7 @@ def test_small_e1_episodes_equal_vectorised(monkeypatch: pytest.MonkeyPatch) -> 
     from types import SimpleNamespace
 
     rng = np.random.default_rng(47)
-    held = 0
+    held = slowed = 0
     for trial in range(1500):
         n = int(rng.integers(1, fl._SMALL_FLEET_N + 1))
         t = float(rng.uniform(0.0, 20.0))
@@ -652,12 +652,14 @@ def test_small_e1_episodes_equal_vectorised(monkeypatch: pytest.MonkeyPatch) -> 
         mode = rng.choice([0, 0, 0, 1, 2], n).astype(np.intp)
         ctrl = None if trial % 3 == 0 else rng.random(n) < 0.8
         hold = float(rng.choice([0.5, 1.0]))
-        got = fl.e1_episodes(blocked, ctrl, t, hold, mode, state)  # type: ignore[arg-type]
+        got = fl.e1_episodes(blocked, ctrl, t, hold, mode, state, 0.4)  # type: ignore[arg-type]
         with monkeypatch.context() as mp:
             mp.setattr(fl, "_SMALL_FLEET_N", -1)
-            ref = fl.e1_episodes(blocked, ctrl, t, hold, mode, state)  # type: ignore[arg-type]
-        for a, b in zip(ref[:3], got[:3], strict=True):
+            ref = fl.e1_episodes(blocked, ctrl, t, hold, mode, state, 0.4)  # type: ignore[arg-type]
+        for a, b in zip(ref[:4], got[:4], strict=True):
             assert _bits(a) == _bits(b), trial
-        assert ref[3:] == got[3:], trial
+        assert ref[4] == got[4], trial
+        assert (ref[5] is None and got[5] is None) or _bits(ref[5]) == _bits(got[5]), trial
         held += int(np.any(ref[1] & ~blocked))
-    assert held > 500
+        slowed += int(ref[5] is not None)
+    assert held > 500 and 500 < slowed < 1500
