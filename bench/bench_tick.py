@@ -99,13 +99,19 @@ def breakdown(n: int, m: int, ticks: int) -> tuple[float, float, float, float]:
         saved.append((mod, name, fn))
         setattr(mod, name, timed)
 
-    mine = ("near_pairs", "light_transmission", "filter_transmission", "ltm_weights")
-    for name in (*mine, "saturate", "wrap"):
-        wrap(fl, name, "ltm+e1+kinematics")
+    # the law's helpers by group, where this version of the law has them (the small-fleet
+    # work moved the FW setpoints, E1's bookkeeping and the obstacle repulsion into
+    # functions: fw_command, e1_episodes, follow_passages, _hold_passage, obstacle_repulsion)
+    mine = ("near_pairs", "light_transmission", "filter_transmission", "ltm_weights",
+            "ltm_weight_table", "saturate", "wrap", "fw_command", "e1_episodes",
+            "follow_passages", "_hold_passage")  # fmt: skip
+    for name in mine:
+        if hasattr(fl, name):
+            wrap(fl, name, "ltm+e1+kinematics")
     for name in ("look_ahead_blocked", "candidates", "select"):
         wrap(avs, name, "ltm+e1+kinematics")
     for name in ("consensus_term", "navigation_term", "_inter_pairs", "barrier_force", "bump",
-                 "unit_normals", "unreachable_by_turning"):  # fmt: skip
+                 "unit_normals", "unreachable_by_turning", "obstacle_repulsion"):  # fmt: skip
         if hasattr(fl, name):
             wrap(fl, name, "other")
     for name in ("history_record", "windowed_stuck", "literal_stuck", "history_reset",
