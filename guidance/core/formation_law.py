@@ -1675,7 +1675,7 @@ class GuidanceLaw:
                 use = retry & (ch2 >= 0) & ((chosen < 0) | (cs2 == side))
                 chosen = np.where(use, ch2 + off, chosen)
                 chosen_side = np.where(use, cs2, chosen_side)
-        return chosen.astype(np.intp), chosen_side.astype(np.intp), cand
+        return chosen.astype(np.intp, copy=False), chosen_side.astype(np.intp, copy=False), cand
 
     def _unflyable(
         self,
