@@ -28,8 +28,20 @@ NOISE = ((None, 0.0), (3, 0.02))  # (seed or None for the mission's, position_no
 
 
 def digest(job: tuple[str, str, int | None, float]) -> str:
-    """One run's line: mission, method, noise, then the two sha256 digests (12 hex each)."""
+    """One run's line: mission, method, noise, then the two sha256 digests (12 hex each).
+
+    A mission that does not load or fly gives its error instead (the same on both sides of
+    a comparison, and the other runs are still compared).
+    """
     name, method, seed, noise = job
+    try:
+        return _digest(name, method, seed, noise)
+    except Exception as exc:  # reported in the line and compared like a digest
+        why = str(exc).replace(str(MISSIONS), "missions")  # the same text in any checkout
+        return f"{name} {method} noise={noise} ERROR {type(exc).__name__}: {why}"
+
+
+def _digest(name: str, method: str, seed: int | None, noise: float) -> str:
     m = load_mission(MISSIONS / name)
     sc = m.to_scenario(method=Method(method))
     traj = simulate(sc, seed=m.sim.seed if seed is None else seed, position_noise_m=noise)
