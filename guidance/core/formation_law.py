@@ -461,7 +461,7 @@ def _obstacle_repulsion_small(
     gb = gap_bounds.tolist() if gap_bounds is not None else None
     pl, pnl = p.tolist(), p_nav.tolist()
     c1b, c2b = prm.c1_beta, prm.c2_beta
-    ub = [[0.0, 0.0] for _ in range(n)]
+    ub = [0.0] * (2 * n)  # u_beta row-major: (x, y) of aircraft i at 2 i, 2 i + 1
     rep = [False] * n
     for m, (j, _) in enumerate(dom):
         i, o, z = il[j], ol[j], zl[j]
@@ -491,11 +491,10 @@ def _obstacle_repulsion_small(
         vx, vy = pnl[i]
         radial = nx * (px - vx) + ny * (py - vy)
         damp = c2b * h * radial
-        row = ub[i]
-        row[0] += fx - damp * nx
-        row[1] += fy - damp * ny
+        ub[2 * i] += fx - damp * nx
+        ub[2 * i + 1] += fy - damp * ny
         rep[i] = True
-    return np.array(ub, dtype=np.float64), np.array(rep, dtype=bool)
+    return np.array(ub, dtype=np.float64).reshape(n, 2), np.array(rep, dtype=bool)
 
 
 @functools.lru_cache(maxsize=16)
