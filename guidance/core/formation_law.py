@@ -735,6 +735,12 @@ def _inter_pairs(
     return idx[ii].astype(np.intp), idx[jj].astype(np.intp)
 
 
+def _read_only(a: FloatArray) -> FloatArray:
+    """a, made read-only (an array the law made and keeps, see `GuidanceLaw.tick`)."""
+    a.setflags(write=False)
+    return a
+
+
 def _full(
     shape: int | tuple[int, ...], value: float, dtype: type[np.generic] = np.float64
 ) -> NDArray[Any]:
@@ -1061,7 +1067,7 @@ class GuidanceLaw:
             escapes=np.zeros(n, dtype=np.intp),
             ever_stuck=np.zeros(n, dtype=bool),
             active=active,
-            adjacency=reform_adjacency(f.adjacency, active, f.leader),
+            adjacency=_read_only(reform_adjacency(f.adjacency, active, f.leader)),
             source_adjacency=f.adjacency,
             source_leader=f.leader,
             sep_side=np.zeros((n, n), dtype=np.intp),
@@ -1152,6 +1158,7 @@ class GuidanceLaw:
         )
         if not (same_graph and (act is state.active or act.tolist() == state.active.tolist())):
             adjacency = reform_adjacency(f.adjacency, act, f.leader)
+            adjacency.setflags(write=False)  # the states' (and the row-sum memo's) own
 
         # navigation point (re-anchored if the target changed)
         gamma_anchor, gamma_anchor_t = state.gamma_anchor, state.gamma_anchor_t
