@@ -698,8 +698,8 @@ def _candidates_small(
         subgoal[r] = (q0 + ell * math.cos(phi), q1 + ell * math.sin(phi))
     xi = np.exp(np.array(expo)).tolist()
     p = [w / TWO_PI * x for w, x in zip(width, xi, strict=True)]
-    fl = np.array((direction, p, width), dtype=np.float64).reshape(3, c_n)
-    ix = np.array((air, kind), dtype=np.intp).reshape(2, c_n)
+    fl = np.array(direction + p + width, dtype=np.float64).reshape(3, c_n)  # (flat: cheaper)
+    ix = np.array(air + kind, dtype=np.intp).reshape(2, c_n)
     return Candidates(
         ix[0],
         ix[1],
