@@ -1640,7 +1640,9 @@ class GuidanceLaw:
         # obstacle), look for it in the +-pi view before giving the side up; a flip to the
         # other side asks a fixed-wing already committed to one side for a turn back across
         # the obstacle's face (seen in the Monte Carlo: contacts under turn-rate saturation)
-        if n <= _SMALL_FLEET_N:  # the masks below from Python bools (~10 numpy calls fewer)
+        # flip: a choice off the latched side; retry (in the +-pi view): no passage, or a flip
+        # whose turn cannot be flown (_unflyable)
+        if n <= _SMALL_FLEET_N:  # the same masks from Python bools (~10 numpy calls fewer)
             rl, chl = rows.tolist(), chosen.tolist()
             flips = [
                 r and s != 0 and c >= 0 and cs != s
