@@ -15,6 +15,7 @@ fw_step calls and a plain double loop.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -401,7 +402,8 @@ def test_small_fw_command_equals_vectorised_on_random_states(
     assert straight > 200 and pursued > 300 and held > 300
 
 
-def _repulsion_case(rng: np.random.Generator, trial: int):  # type: ignore[no-untyped-def]
+def _repulsion_case(rng: np.random.Generator, trial: int) -> tuple[Any, ...]:
+    """obstacle_repulsion's arguments on a random field (NR modes, gap rows, goals in domains)."""
     from guidance.core.params import LawParams
 
     prm = LawParams()
