@@ -251,6 +251,23 @@ class Candidates:
     width: FloatArray  # |S_k|
     # obstacles bounding a gap passage (a, b), -1 for open sectors; (C, 2)
     bounds: IntArray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.intp))
+    # the same rows as Python lists, from the small path (None otherwise): its small-fleet
+    # consumers (_select_small, the law's _hold_passage_small and follow_passages) read
+    # these instead of turning the arrays back into lists
+    rows: CandidateRows | None = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True, slots=True)
+class CandidateRows:
+    """`Candidates`' columns as lists (the values the arrays hold, `tolist()` of each)."""
+
+    aircraft: list[int]
+    kind: list[int]
+    direction: list[float]
+    p: list[float]
+    subgoal: list[tuple[float, float]]
+    admissible: list[bool]
+    bounds: list[tuple[int, int]]
 
 
 def _linear_sectors(
@@ -484,10 +501,17 @@ def _wrap1(x: float) -> float:
     return math.pi - ((math.pi - x) % TWO_PI)
 
 
-def _empty_candidates() -> Candidates:
+def _make_empty_candidates() -> Candidates:
     e_i = np.zeros(0, dtype=np.intp)
     e_f = np.zeros(0)
-    return Candidates(e_i, e_i, e_f, e_f, np.zeros((0, 2)), np.zeros(0, bool), e_f)
+    out = Candidates(e_i, e_i, e_f, e_f, np.zeros((0, 2)), np.zeros(0, bool), e_f)
+    for a in (e_i, e_f, out.subgoal, out.admissible, out.bounds):
+        a.setflags(write=False)  # shared by every call: nobody may write into it
+    return out
+
+
+# no candidate: one read-only instance for the small path (7 arrays fewer per call)
+_NO_CANDIDATES = _make_empty_candidates()
 
 
 def _candidates_small(
@@ -515,7 +539,7 @@ def _candidates_small(
     rl = rows.tolist()
     sel = [j for j in range(pairs.k) if rl[il[j]]]
     if not sel:
-        return _empty_candidates()
+        return _NO_CANDIDATES
     beta, alpha = cone_lists(pairs, r_av)  # elementwise: the same values as on the subset
     pr = psi_ref.tolist()
     # intervals (pair index, lo, hi) relative to psi_ref, the +-pi copies, clipped to the FOV
@@ -538,7 +562,7 @@ def _candidates_small(
             hi_l.append(hi)
     n_int = len(src)
     if n_int == 0:
-        return _empty_candidates()
+        return _NO_CANDIDATES
     ai_l = [il[j] for j in src]
     # _linear_sectors: per aircraft, merged intervals; sectors in order low-open, gaps, up-open
     order = [0] if n_int == 1 else sorted(range(n_int), key=lambda x: (ai_l[x], lo_l[x]))
@@ -709,6 +733,7 @@ def _candidates_small(
         np.array(admissible, dtype=bool),
         fl[2],
         np.array(bounds, dtype=np.intp).reshape(c_n, 2),
+        CandidateRows(air, kind, direction, p, subgoal, admissible, bounds),
     )
 
 
@@ -721,14 +746,16 @@ def _select_small(
     tie_tolerance: float,
 ) -> tuple[IntArray, IntArray]:
     """`select` in plain floats for few candidates (the same operations, bit for bit)."""
-    adm = cand.admissible.tolist()
+    cr = cand.rows
+    adm = cand.admissible.tolist() if cr is None else cr.admissible
     ok = [r for r in range(len(adm)) if adm[r]]
     chosen = [-1] * n
     chosen_side = [0] * n
     if ok:
-        air_l = cand.aircraft.tolist()
-        dl = cand.direction.tolist()
-        pl = cand.p.tolist()
+        if cr is None:
+            air_l, dl, pl = cand.aircraft.tolist(), cand.direction.tolist(), cand.p.tolist()
+        else:
+            air_l, dl, pl = cr.aircraft, cr.direction, cr.p
         pr, hl, sl = psi_ref.tolist(), heading.tolist(), side.tolist()
         rows = []
         has_side = [False] * n

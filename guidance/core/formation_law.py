@@ -882,7 +882,10 @@ def follow_passages(
         hi = [i for i, c in enumerate(chl) if c >= 0]
         if not hi:
             return False
-        c_sub, c_bounds, c_side = cand.subgoal.tolist(), cand.bounds.tolist(), chosen_side.tolist()
+        cr = cand.rows  # the small path's lists, else the arrays'
+        c_sub = cand.subgoal.tolist() if cr is None else cr.subgoal
+        c_bounds = cand.bounds.tolist() if cr is None else cr.bounds
+        c_side = chosen_side.tolist()
         ql, vl = q.tolist(), v.tolist()
         for i in hi:
             sx, sy = c_sub[chl[i]]
@@ -936,19 +939,28 @@ def _hold_passage_small(
     out = chosen.tolist()
     if cand.aircraft.size == 0:
         return chosen.copy(), _full((n, 3), -1, np.intp)
-    air, kind = cand.aircraft.tolist(), cand.kind.tolist()
-    pr, pk = psi_ref.tolist(), cand.p.tolist()
+    cr = cand.rows  # the small path's lists, else the arrays' (the same values)
+    if cr is None:
+        cr = avs.CandidateRows(
+            cand.aircraft.tolist(),
+            cand.kind.tolist(),
+            cand.direction.tolist(),
+            cand.p.tolist(),
+            cand.subgoal.tolist(),
+            cand.admissible.tolist(),
+            cand.bounds.tolist(),
+        )
+    air, kind, pk, adm = cr.aircraft, cr.kind, cr.p, cr.admissible
+    pr = psi_ref.tolist()
     cside = [
-        1 if wrap_float(d - pr[a]) >= 0.0 else -1
-        for d, a in zip(cand.direction.tolist(), air, strict=True)
+        1 if wrap_float(d - pr[a]) >= 0.0 else -1 for d, a in zip(cr.direction, air, strict=True)
     ]
     # a passage's identity: (kind, bounds a, b) for a gap, (kind, side, -1) for an open sector
     ident = [
         (b[0], b[1]) if k == avs.KIND_GAP else (cs, -1)
-        for k, b, cs in zip(kind, cand.bounds.tolist(), cside, strict=True)
+        for k, b, cs in zip(kind, cr.bounds, cside, strict=True)
     ]
     going, sides, hl = going_on.tolist(), side.tolist(), held.tolist()
-    adm = cand.admissible.tolist()
     for i in range(n):
         if not (going[i] and out[i] >= 0 and hl[i][0] >= 0):
             continue
@@ -1356,7 +1368,10 @@ class GuidanceLaw:
                 blocked, None if all_ctrl else ctrl, t, hold, mode, state, prm.f_dis
             )
             e1_pick = self._no_pick
-            if n_episode:
+            # no detected disc (e_pairs empty): no candidate passage, so _choose picks none,
+            # _hold_passage holds none and follow_passages writes nothing; the sub-goals,
+            # bounds and picks stay the law's read-only "none" arrays (the same values)
+            if n_episode and e_pairs.k:
                 subgoal, gap_bounds = subgoal.copy(), gap_bounds.copy()
                 psi_ref = np.arctan2(to_goal[:, 1], to_goal[:, 0])
                 chosen, chosen_side, cand = self._choose(

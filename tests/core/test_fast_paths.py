@@ -79,6 +79,17 @@ def test_small_ltm_equals_vectorised_on_random_fields() -> None:
     assert detected > 500  # the cases exercise the merging, not only n' = 0 or 1
 
 
+def _assert_rows_are_the_arrays(cand: avs.Candidates, trial: int) -> None:
+    """The small path's list rows hold what its arrays hold (the consumers read either)."""
+    if cand.rows is None:  # no interval in the FOV: the shared empty instance, read-only
+        assert cand is avs._NO_CANDIDATES and not cand.subgoal.flags.writeable
+        return
+    for f in ("aircraft", "kind", "direction", "p", "subgoal", "admissible", "bounds"):
+        rows = [list(x) if isinstance(x, tuple) else x for x in getattr(cand.rows, f)]
+        assert rows == getattr(cand, f).tolist(), (trial, f)
+        assert [type(x) for x in rows] == [type(x) for x in getattr(cand, f).tolist()]
+
+
 @pytest.mark.parametrize("loop_limit", [16, 0])  # 0: every dead end by the culled search
 def test_small_e1_equals_vectorised_on_random_fields(
     vectorised: None, loop_limit: int, monkeypatch: pytest.MonkeyPatch
@@ -110,6 +121,7 @@ def test_small_e1_equals_vectorised_on_random_fields(
         got = avs._candidates_small(*args)
         for f in CAND_FIELDS:
             assert _same(getattr(ref, f), getattr(got, f)), (trial, f)
+        _assert_rows_are_the_arrays(got, trial)
         side = rng.integers(-1, 2, n).astype(np.intp)
         tie = float(rng.choice([0.0, 0.02, 0.3]))
         sel_ref = avs.select(ref, n, heading, psi_ref, side, tie)
