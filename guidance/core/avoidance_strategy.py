@@ -256,6 +256,16 @@ class Candidates:
     # these instead of turning the arrays back into lists
     rows: CandidateRows | None = field(default=None, compare=False, repr=False)
 
+    def as_rows(self) -> CandidateRows:
+        """The rows as lists: the small path's own, else the arrays' `tolist()`."""
+        if self.rows is not None:
+            return self.rows
+        return CandidateRows(
+            self.aircraft.tolist(), self.kind.tolist(), self.direction.tolist(),
+            self.p.tolist(), self.subgoal.tolist(), self.admissible.tolist(),
+            self.bounds.tolist(), self.width.tolist(),
+        )  # fmt: skip
+
 
 @dataclass(frozen=True, slots=True)
 class CandidateRows:
@@ -268,6 +278,26 @@ class CandidateRows:
     subgoal: list[tuple[float, float]]
     admissible: list[bool]
     bounds: list[tuple[int, int]]
+    width: list[float]
+
+    def candidates(self) -> Candidates:
+        """The rows as `Candidates` arrays (carrying these lists)."""
+        if self is _NO_ROWS:
+            return _NO_CANDIDATES
+        c_n = len(self.aircraft)
+        fl = np.array(self.direction + self.p + self.width, dtype=np.float64).reshape(3, c_n)
+        ix = np.array(self.aircraft + self.kind, dtype=np.intp).reshape(2, c_n)  # (flat: cheaper)
+        return Candidates(
+            ix[0],
+            ix[1],
+            fl[0],
+            fl[1],
+            np.array(self.subgoal).reshape(c_n, 2),
+            np.array(self.admissible, dtype=bool),
+            fl[2],
+            np.array(self.bounds, dtype=np.intp).reshape(c_n, 2),
+            self,
+        )
 
 
 def _linear_sectors(
@@ -512,6 +542,7 @@ def _make_empty_candidates() -> Candidates:
 
 # no candidate: one read-only instance for the small path (7 arrays fewer per call)
 _NO_CANDIDATES = _make_empty_candidates()
+_NO_ROWS = CandidateRows([], [], [], [], [], [], [], [])
 
 
 def _candidates_small(
@@ -529,7 +560,34 @@ def _candidates_small(
     l_b_m: float,
     subgoal_margin_m: float,
 ) -> Candidates:
-    """`candidates` in plain floats for few pairs, bit for bit (tests/core/test_fast_paths.py).
+    """`candidates` in plain floats for few pairs, bit for bit (tests/core/test_fast_paths.py)."""
+    return candidate_rows(
+        q, psi_ref, rows, pairs, centre, d_lim, r_av, fov, delta, dr_max_m, r_min_m, l_b_m,
+        subgoal_margin_m,
+    ).candidates()  # fmt: skip
+
+
+def small_rows(n: int, k: int) -> bool:
+    """Whether `candidate_rows` serves n aircraft with k pairs (the small path's limits)."""
+    return k <= SMALL_PAIR_LIMIT and n <= SMALL_AIRCRAFT_LIMIT
+
+
+def candidate_rows(
+    q: FloatArray,
+    psi_ref: FloatArray,
+    rows: BoolArray,
+    pairs: Pairs,
+    centre: FloatArray,
+    d_lim: FloatArray,
+    r_av: FloatArray,
+    fov: float,
+    delta: float,
+    dr_max_m: float,
+    r_min_m: float,
+    l_b_m: float,
+    subgoal_margin_m: float,
+) -> CandidateRows:
+    """`_candidates_small`'s rows as lists (_NO_ROWS: none), for the law's small E1 path.
 
     The same operations in the same order as candidates, _linear_sectors, gap_admissible
     and dead_end; arctan2, arcsin, arccos and exp stay in numpy (one call each over all
@@ -539,7 +597,7 @@ def _candidates_small(
     rl = rows.tolist()
     sel = [j for j in range(pairs.k) if rl[il[j]]]
     if not sel:
-        return _NO_CANDIDATES
+        return _NO_ROWS
     beta, alpha = cone_lists(pairs, r_av)  # elementwise: the same values as on the subset
     pr = psi_ref.tolist()
     # intervals (pair index, lo, hi) relative to psi_ref, the +-pi copies, clipped to the FOV
@@ -562,7 +620,7 @@ def _candidates_small(
             hi_l.append(hi)
     n_int = len(src)
     if n_int == 0:
-        return _NO_CANDIDATES
+        return _NO_ROWS
     ai_l = [il[j] for j in src]
     # _linear_sectors: per aircraft, merged intervals; sectors in order low-open, gaps, up-open
     order = [0] if n_int == 1 else sorted(range(n_int), key=lambda x: (ai_l[x], lo_l[x]))
@@ -722,19 +780,7 @@ def _candidates_small(
         subgoal[r] = (q0 + ell * math.cos(phi), q1 + ell * math.sin(phi))
     xi = np.exp(np.array(expo)).tolist()
     p = [w / TWO_PI * x for w, x in zip(width, xi, strict=True)]
-    fl = np.array(direction + p + width, dtype=np.float64).reshape(3, c_n)  # (flat: cheaper)
-    ix = np.array(air + kind, dtype=np.intp).reshape(2, c_n)
-    return Candidates(
-        ix[0],
-        ix[1],
-        fl[0],
-        fl[1],
-        np.array(subgoal).reshape(c_n, 2),
-        np.array(admissible, dtype=bool),
-        fl[2],
-        np.array(bounds, dtype=np.intp).reshape(c_n, 2),
-        CandidateRows(air, kind, direction, p, subgoal, admissible, bounds),
-    )
+    return CandidateRows(air, kind, direction, p, subgoal, admissible, bounds, width)
 
 
 def _select_small(
@@ -746,17 +792,27 @@ def _select_small(
     tie_tolerance: float,
 ) -> tuple[IntArray, IntArray]:
     """`select` in plain floats for few candidates (the same operations, bit for bit)."""
-    cr = cand.rows
-    adm = cand.admissible.tolist() if cr is None else cr.admissible
+    chosen, chosen_side = select_rows(
+        cand.as_rows(), n, heading.tolist(), psi_ref.tolist(), side.tolist(), tie_tolerance
+    )
+    return np.array(chosen, dtype=np.intp), np.array(chosen_side, dtype=np.intp)
+
+
+def select_rows(
+    cr: CandidateRows,
+    n: int,
+    hl: list[float],
+    pr: list[float],
+    sl: list[int],
+    tie_tolerance: float,
+) -> tuple[list[int], list[int]]:
+    """`_select_small` on lists: (heading, psi_ref, side) as lists, the choice as lists."""
+    adm = cr.admissible
     ok = [r for r in range(len(adm)) if adm[r]]
     chosen = [-1] * n
     chosen_side = [0] * n
     if ok:
-        if cr is None:
-            air_l, dl, pl = cand.aircraft.tolist(), cand.direction.tolist(), cand.p.tolist()
-        else:
-            air_l, dl, pl = cr.aircraft, cr.direction, cr.p
-        pr, hl, sl = psi_ref.tolist(), heading.tolist(), side.tolist()
+        air_l, dl, pl = cr.aircraft, cr.direction, cr.p
         rows = []
         has_side = [False] * n
         for r in ok:
@@ -786,4 +842,4 @@ def _select_small(
         for a, (_, r, cs) in top.items():
             chosen[a] = r
             chosen_side[a] = cs
-    return np.array(chosen, dtype=np.intp), np.array(chosen_side, dtype=np.intp)
+    return chosen, chosen_side

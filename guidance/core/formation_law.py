@@ -879,31 +879,12 @@ def follow_passages(
     side, subgoal, gap_bounds, q_nav, p_nav = into
     if chosen.shape[0] <= _SMALL_FLEET_N:
         chl = chosen.tolist()
-        hi = [i for i, c in enumerate(chl) if c >= 0]
-        if not hi:
+        if max(chl, default=-1) < 0:
             return False
-        cr = cand.rows  # the small path's lists, else the arrays'
-        c_sub = cand.subgoal.tolist() if cr is None else cr.subgoal
-        c_bounds = cand.bounds.tolist() if cr is None else cr.bounds
-        c_side = chosen_side.tolist()
-        ql, vl = q.tolist(), v.tolist()
-        for i in hi:
-            sx, sy = c_sub[chl[i]]
-            subgoal[i] = q_nav[i] = (sx, sy)
-            gap_bounds[i] = c_bounds[chl[i]]
-            if side[i] == 0:
-                side[i] = c_side[i]
-            if fixed_wing:
-                tx, ty = sx - ql[i][0], sy - ql[i][1]
-                ds = math.sqrt(tx * tx + ty * ty)
-                ds = 1e-9 if ds < 1e-9 else ds
-                sp = vl[i]
-                sp = v_min_m_s if sp < v_min_m_s else (v_ref_m_s if sp > v_ref_m_s else sp)
-                f = sp / ds
-                p_nav[i] = (f * tx, f * ty)
-            else:
-                p_nav[i] = 0.0
-        return True
+        return _follow_rows(
+            chl, chosen_side.tolist(), cand.as_rows(), q.tolist(), v.tolist(), fixed_wing,
+            v_min_m_s, v_ref_m_s, into,
+        )  # fmt: skip
     has = chosen >= 0
     if not np.count_nonzero(has):
         return False
@@ -922,6 +903,43 @@ def follow_passages(
     return True
 
 
+def _follow_rows(
+    chl: list[int],
+    c_side: list[int],
+    cr: avs.CandidateRows,
+    ql: list[list[float]],
+    vl: list[float],
+    fixed_wing: bool,
+    v_min_m_s: float,
+    v_ref_m_s: float,
+    into: tuple[IntArray, FloatArray, IntArray, FloatArray, FloatArray],
+) -> bool:
+    """`follow_passages` for a small fleet on lists (the same operations per aircraft)."""
+    side, subgoal, gap_bounds, q_nav, p_nav = into
+    c_sub, c_bounds = cr.subgoal, cr.bounds
+    steered = False
+    for i, c in enumerate(chl):
+        if c < 0:
+            continue
+        steered = True
+        sx, sy = c_sub[c]
+        subgoal[i] = q_nav[i] = (sx, sy)
+        gap_bounds[i] = c_bounds[c]
+        if side[i] == 0:
+            side[i] = c_side[i]
+        if fixed_wing:
+            tx, ty = sx - ql[i][0], sy - ql[i][1]
+            ds = math.sqrt(tx * tx + ty * ty)
+            ds = 1e-9 if ds < 1e-9 else ds
+            sp = vl[i]
+            sp = v_min_m_s if sp < v_min_m_s else (v_ref_m_s if sp > v_ref_m_s else sp)
+            f = sp / ds
+            p_nav[i] = (f * tx, f * ty)
+        else:
+            p_nav[i] = 0.0
+    return steered
+
+
 def _hold_passage_small(
     cand: avs.Candidates,
     chosen: IntArray,
@@ -931,27 +949,32 @@ def _hold_passage_small(
     held: IntArray,
     ratio: float,
 ) -> tuple[IntArray, IntArray]:
-    """`_hold_passage` in plain Python, bit for bit, for a small fleet (~40 numpy calls fewer).
+    """`_hold_passage` in plain Python, bit for bit, for a small fleet (~40 numpy calls fewer)."""
+    n = chosen.shape[0]
+    if cand.aircraft.size == 0:
+        return chosen.copy(), _full((n, 3), -1, np.intp)
+    out, pick = _hold_rows(
+        cand.as_rows(), chosen.tolist(), psi_ref.tolist(), side.tolist(), going_on.tolist(),
+        held.tolist(), ratio,
+    )  # fmt: skip
+    return np.array(out, dtype=np.intp).reshape(n), np.array(pick, dtype=np.intp).reshape(n, 3)
+
+
+def _hold_rows(
+    cr: avs.CandidateRows,
+    chosen: list[int],
+    pr: list[float],
+    sides: list[int],
+    going: list[bool],
+    hl: list[list[int]],
+    ratio: float,
+) -> tuple[list[int], list[tuple[int, int, int]]]:
+    """`_hold_passage_small` on lists (at least one candidate row): the choice, the picks.
 
     The same tests row by row, in the candidates' order (kinematics.wrap_float is wrap).
     """
-    n = chosen.shape[0]
-    out = chosen.tolist()
-    if cand.aircraft.size == 0:
-        return chosen.copy(), _full((n, 3), -1, np.intp)
-    cr = cand.rows  # the small path's lists, else the arrays' (the same values)
-    if cr is None:
-        cr = avs.CandidateRows(
-            cand.aircraft.tolist(),
-            cand.kind.tolist(),
-            cand.direction.tolist(),
-            cand.p.tolist(),
-            cand.subgoal.tolist(),
-            cand.admissible.tolist(),
-            cand.bounds.tolist(),
-        )
+    out = list(chosen)
     air, kind, pk, adm = cr.aircraft, cr.kind, cr.p, cr.admissible
-    pr = psi_ref.tolist()
     cside = [
         1 if wrap_float(d - pr[a]) >= 0.0 else -1 for d, a in zip(cr.direction, air, strict=True)
     ]
@@ -960,8 +983,7 @@ def _hold_passage_small(
         (b[0], b[1]) if k == avs.KIND_GAP else (cs, -1)
         for k, b, cs in zip(kind, cr.bounds, cside, strict=True)
     ]
-    going, sides, hl = going_on.tolist(), side.tolist(), held.tolist()
-    for i in range(n):
+    for i in range(len(out)):
         if not (going[i] and out[i] >= 0 and hl[i][0] >= 0):
             continue
         k_i, b_i, sd = hl[i][0], (hl[i][1], hl[i][2]), sides[i]
@@ -977,10 +999,7 @@ def _hold_passage_small(
                     out[i] = r
                 break
     pick = [(kind[o], *ident[o]) if o >= 0 else (-1, -1, -1) for o in out]
-    return (
-        np.array(out, dtype=np.intp).reshape(n),
-        np.array(pick, dtype=np.intp).reshape(n, 3),
-    )
+    return out, pick
 
 
 class GuidanceLaw:
@@ -1374,23 +1393,19 @@ class GuidanceLaw:
             if n_episode and e_pairs.k:
                 subgoal, gap_bounds = subgoal.copy(), gap_bounds.copy()
                 psi_ref = np.arctan2(to_goal[:, 1], to_goal[:, 0])
-                chosen, chosen_side, cand = self._choose(
-                    q, psi, psi_ref, episode, side, e_pairs, e_centre, e_dlim, e_rav
-                )
-                chosen, e1_pick = _hold_passage(
-                    cand, chosen, psi_ref, side, going_on, state.e1_pick, prm
-                )
-                any_gap = follow_passages(
-                    chosen,
-                    chosen_side,
-                    cand,
-                    q,
-                    v,
-                    self.plant == Plant.FW,
-                    lim.v_min_m_s,
-                    prm.v_ref_m_s,
-                    (side, subgoal, gap_bounds, q_nav, p_nav),
-                )
+                into = (side, subgoal, gap_bounds, q_nav, p_nav)
+                if n <= _SMALL_FLEET_N and avs.small_rows(n, e_pairs.k):
+                    # _choose, _hold_passage and follow_passages on lists from one end to
+                    # the other (their small paths' steps, without the arrays in between)
+                    e1_pick, any_gap = self._e1_rows(
+                        q, psi, psi_ref, v, episode, side, going_on, state.e1_pick, e_pairs,
+                        e_centre, e_dlim, e_rav, into,
+                    )  # fmt: skip
+                else:
+                    e1_pick, any_gap = self._e1_arrays(
+                        q, psi, psi_ref, v, episode, side, going_on, state.e1_pick, e_pairs,
+                        e_centre, e_dlim, e_rav, into,
+                    )  # fmt: skip
 
         # u_alpha: consensus with the graph (eq 20, D2-D4, D19)
         deg = self._deg_memo  # the adjacency's row sums, made again when it is re-formed
@@ -1648,6 +1663,12 @@ class GuidanceLaw:
                 margin,
             )
 
+        if n <= _SMALL_FLEET_N and avs.small_rows(n, pairs.k):  # lists, ~25 numpy calls fewer
+            chl, csl, cr = self._choose_rows(
+                q, psi, psi_ref, rows, side, pairs, centre, d_lim, r_av,
+                (psi.tolist(), psi_ref.tolist(), side.tolist()),
+            )  # fmt: skip
+            return np.array(chl, dtype=np.intp), np.array(csl, dtype=np.intp), cr.candidates()
         cand = find(rows, 0.5 * math.pi)
         chosen, chosen_side = avs.select(cand, n, psi, psi_ref, side, prm.tie_tolerance)
         # E1 extension (departure from the spec): when the latched side has no passage left in
@@ -1657,29 +1678,13 @@ class GuidanceLaw:
         # the obstacle's face (seen in the Monte Carlo: contacts under turn-rate saturation)
         # flip: a choice off the latched side; retry (in the +-pi view): no passage, or a flip
         # whose turn cannot be flown (_unflyable)
-        if n <= _SMALL_FLEET_N:  # the same masks from Python bools (~10 numpy calls fewer)
-            rl, chl = rows.tolist(), chosen.tolist()
-            flips = [
-                r and s != 0 and c >= 0 and cs != s
-                for r, s, c, cs in zip(rl, side.tolist(), chl, chosen_side.tolist(), strict=True)
-            ]
-            if prm.e1_keep_side and any(flips) and pairs.k:
-                flips = self._unflyable(
-                    np.array(flips), cand, chosen, q, psi, pairs, centre, d_lim
-                ).tolist()
-            else:
-                flips = [False] * n
-            retry_l = [r and (c < 0 or f) for r, c, f in zip(rl, chl, flips, strict=True)]
-            retry = np.array(retry_l, dtype=bool) if any(retry_l) else None
+        flip = rows & (side != 0) & (chosen >= 0) & (chosen_side != side)
+        if prm.e1_keep_side and np.count_nonzero(flip) and pairs.k:
+            flip = self._unflyable(flip, cand.direction, chosen, q, psi, pairs, centre, d_lim)
         else:
-            flip = rows & (side != 0) & (chosen >= 0) & (chosen_side != side)
-            if prm.e1_keep_side and np.count_nonzero(flip) and pairs.k:
-                flip = self._unflyable(flip, cand, chosen, q, psi, pairs, centre, d_lim)
-            else:
-                flip[:] = False
-            retry = rows & ((chosen < 0) | flip)
-            if not np.count_nonzero(retry):
-                retry = None
+            flip[:] = False
+        retry_all = rows & ((chosen < 0) | flip)
+        retry = retry_all if np.count_nonzero(retry_all) else None
         if retry is not None:
             back = find(retry, math.pi)
             ch2, cs2 = avs.select(back, n, psi, psi_ref, side, prm.tie_tolerance)
@@ -1700,10 +1705,135 @@ class GuidanceLaw:
                 chosen_side = np.where(use, cs2, chosen_side)
         return chosen.astype(np.intp, copy=False), chosen_side.astype(np.intp, copy=False), cand
 
+    def _e1_arrays(
+        self,
+        q: FloatArray,
+        psi: FloatArray,
+        psi_ref: FloatArray,
+        v: FloatArray,
+        episode: BoolArray,
+        side: IntArray,
+        going_on: BoolArray,
+        held: IntArray,
+        pairs: Pairs,
+        centre: FloatArray,
+        d_lim: FloatArray,
+        r_av: FloatArray,
+        into: tuple[IntArray, FloatArray, IntArray, FloatArray, FloatArray],
+    ) -> tuple[IntArray, bool]:
+        """E1 for the aircraft in an episode: passage choice, hold and steering (writes `into`,
+        see follow_passages). Returns (the passages' identities, whether any has one)."""
+        chosen, chosen_side, cand = self._choose(
+            q, psi, psi_ref, episode, side, pairs, centre, d_lim, r_av
+        )
+        chosen, e1_pick = _hold_passage(cand, chosen, psi_ref, side, going_on, held, self.params)
+        any_gap = follow_passages(
+            chosen, chosen_side, cand, q, v, self.plant == Plant.FW, self.limits.v_min_m_s,
+            self.params.v_ref_m_s, into,
+        )  # fmt: skip
+        return e1_pick, any_gap
+
+    def _e1_rows(
+        self,
+        q: FloatArray,
+        psi: FloatArray,
+        psi_ref: FloatArray,
+        v: FloatArray,
+        episode: BoolArray,
+        side: IntArray,
+        going_on: BoolArray,
+        held: IntArray,
+        pairs: Pairs,
+        centre: FloatArray,
+        d_lim: FloatArray,
+        r_av: FloatArray,
+        into: tuple[IntArray, FloatArray, IntArray, FloatArray, FloatArray],
+    ) -> tuple[IntArray, bool]:
+        """`_e1_arrays` for a small fleet on lists, bit for bit (the same steps as its small
+        paths: _choose_rows, _hold_rows, _follow_rows)."""
+        n = q.shape[0]
+        pr, sl = psi_ref.tolist(), side.tolist()
+        chl, csl, cr = self._choose_rows(
+            q, psi, psi_ref, episode, side, pairs, centre, d_lim, r_av, (psi.tolist(), pr, sl)
+        )
+        if not cr.aircraft:  # as _hold_passage: nothing chosen, nothing held
+            return _full((n, 3), -1, np.intp), False
+        ratio = float(self.params.extra.get("e1_hold_ratio", 0.8))  # as _hold_passage
+        chl, pick = _hold_rows(cr, chl, pr, sl, going_on.tolist(), held.tolist(), ratio)
+        e1_pick = np.array(pick, dtype=np.intp).reshape(n, 3)
+        if max(chl) < 0:
+            return e1_pick, False
+        any_gap = _follow_rows(
+            chl, csl, cr, q.tolist(), v.tolist(), self.plant == Plant.FW, self.limits.v_min_m_s,
+            self.params.v_ref_m_s, into,
+        )  # fmt: skip
+        return e1_pick, any_gap
+
+    def _choose_rows(
+        self,
+        q: FloatArray,
+        psi: FloatArray,
+        psi_ref: FloatArray,
+        rows: BoolArray,
+        side: IntArray,
+        pairs: Pairs,
+        centre: FloatArray,
+        d_lim: FloatArray,
+        r_av: FloatArray,
+        lists: tuple[list[float], list[float], list[int]],
+    ) -> tuple[list[int], list[int], avs.CandidateRows]:
+        """`_choose` for a small fleet on lists, bit for bit: the same steps on the candidate
+        rows (avs.candidate_rows, avs.select_rows), the choice and its side as lists.
+
+        lists: psi, psi_ref and side as lists.
+        """
+        prm, n = self.params, q.shape[0]
+        hl, pr, sl = lists
+        margin = prm.m_s_m + prm.m_a_m
+
+        def find(mask: BoolArray, fov: float) -> avs.CandidateRows:
+            return avs.candidate_rows(
+                q, psi_ref, mask, pairs, centre, d_lim, r_av, fov, prm.delta, prm.dr_max_m,
+                self.limits.r_min_m, prm.l_b_m, margin,
+            )  # fmt: skip
+
+        cr = find(rows, 0.5 * math.pi)
+        chl, csl = avs.select_rows(cr, n, hl, pr, sl, prm.tie_tolerance)
+        # flips and retries as in `_choose`
+        rl = rows.tolist()
+        flips = [
+            r and s != 0 and c >= 0 and cs != s
+            for r, s, c, cs in zip(rl, sl, chl, csl, strict=True)
+        ]
+        if prm.e1_keep_side and any(flips) and pairs.k:
+            flips = self._unflyable(
+                np.array(flips), np.array(cr.direction), np.array(chl, dtype=np.intp), q, psi,
+                pairs, centre, d_lim,
+            ).tolist()  # fmt: skip
+        else:
+            flips = [False] * n
+        retry = [r and (c < 0 or f) for r, c, f in zip(rl, chl, flips, strict=True)]
+        if not any(retry):
+            return chl, csl, cr
+        back = find(np.array(retry, dtype=bool), math.pi)
+        ch2, cs2 = avs.select_rows(back, n, hl, pr, sl, prm.tie_tolerance)
+        if not back.aircraft:  # no row of ch2 is >= 0: nothing changes
+            return chl, csl, cr
+        off = len(cr.aircraft)
+        cr = avs.CandidateRows(
+            cr.aircraft + back.aircraft, cr.kind + back.kind, cr.direction + back.direction,
+            cr.p + back.p, cr.subgoal + back.subgoal, cr.admissible + back.admissible,
+            cr.bounds + back.bounds, cr.width + back.width,
+        )  # fmt: skip
+        for i in range(n):
+            if retry[i] and ch2[i] >= 0 and (chl[i] < 0 or cs2[i] == sl[i]):
+                chl[i], csl[i] = ch2[i] + off, cs2[i]
+        return chl, csl, cr
+
     def _unflyable(
         self,
         flip: BoolArray,
-        cand: avs.Candidates,
+        direction: FloatArray,
         chosen: IntArray,
         q: FloatArray,
         psi: FloatArray,
@@ -1715,7 +1845,7 @@ class GuidanceLaw:
         n = q.shape[0]
         # only a flip whose turn cannot be flown: the minimum-radius turn circle on the
         # side of the turn toward the new sub-goal cuts an obstacle's limit circle
-        turn = wrap(cand.direction[np.maximum(chosen, 0)] - psi)
+        turn = wrap(direction[np.maximum(chosen, 0)] - psi)  # the candidates' directions
         r_turn = self.limits.r_min_m  # v / min(w_max, v / R_min) = R_min for v <= v_max
         sgn = np.where(turn >= 0.0, r_turn, -r_turn)
         turn_c = q + sgn[:, None] * np.column_stack((-np.sin(psi), np.cos(psi)))

@@ -173,10 +173,30 @@ def test_fast_paths_equal_vectorised_along_the_s1_mission(monkeypatch: pytest.Mo
         calls["select"] += 1
         return got
 
+    fast_rows, fast_select_rows = avs.candidate_rows, avs.select_rows
+
+    def rows(*a):  # the law's small E1 path: the rows, against the vectorised candidates
+        got, ref = fast_rows(*a), vec(fast_cand, *a)
+        assert all(_same(getattr(ref, f), getattr(got.candidates(), f)) for f in CAND_FIELDS)
+        calls["cand"] += 1
+        return got
+
+    def select_rows(cr, n, hl, pr, sl, tie):
+        got = fast_select_rows(cr, n, hl, pr, sl, tie)
+        ref = vec(
+            fast_select, cr.candidates(), n, np.array(hl), np.array(pr),
+            np.array(sl, dtype=np.intp), tie,
+        )  # fmt: skip
+        assert ref[0].tolist() == got[0] and ref[1].tolist() == got[1]
+        calls["select"] += 1
+        return got
+
     monkeypatch.setattr(fl, "light_transmission", ltm)
     monkeypatch.setattr(avs, "look_ahead_blocked", look)
     monkeypatch.setattr(avs, "candidates", cand)
     monkeypatch.setattr(avs, "select", select)
+    monkeypatch.setattr(avs, "candidate_rows", rows)
+    monkeypatch.setattr(avs, "select_rows", select_rows)
     mission = load_mission("missions/paper-fig8-obstacles.yaml")
     traj = simulate(mission.to_scenario(method=Method.LTM_APF))
     assert np.all(np.isfinite(traj.arrival_t))
@@ -677,3 +697,56 @@ def test_small_e1_episodes_equal_vectorised(monkeypatch: pytest.MonkeyPatch) -> 
         held += int(np.any(ref[1] & ~blocked))
         slowed += int(ref[5] is not None)
     assert held > 500 and 500 < slowed < 1500
+
+
+def test_e1_rows_equal_the_vectorised_e1(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The law's list-only E1 (choice, hold, steering) writes and returns the same bits as
+    the array steps on their vectorised paths, latched sides and held passages included."""
+    from guidance.core.params import LawParams, Limits, Method, Plant
+    from guidance.core.scenario import Formation
+
+    rng = np.random.default_rng(47)
+    steered = held_kept = 0
+    for trial in range(800):
+        q, centre, d_lim = _field(rng, trial)
+        n = q.shape[0]
+        law = fl.GuidanceLaw(
+            Formation(np.zeros((n, n)), np.zeros((n, 2)), 0, np.zeros(2)),
+            LawParams(e1_keep_side=bool(trial % 5)), Limits(), Method.LTM_APF,
+            Plant.FW if trial % 4 else Plant.DI, 0.05,
+        )  # fmt: skip
+        psi_ref = rng.uniform(-4.0, 4.0, n)
+        psi = psi_ref + rng.normal(0.0, 1.5, n)
+        v = rng.uniform(0.0, 4.0, n)
+        episode = rng.random(n) < 0.8
+        side = rng.integers(-1, 2, n).astype(np.intp)
+        going_on = episode & (rng.random(n) < 0.8)
+        pairs = _pairs(rng, trial, q, centre)
+        # last tick's passages: the identities the vectorised E1 holds for a random choice
+        with monkeypatch.context() as mp:
+            mp.setattr(fl, "_SMALL_FLEET_N", -1)
+            mp.setattr(avs, "SMALL_PAIR_LIMIT", -1)
+            scratch = (side.copy(), np.full((n, 2), np.nan), np.full((n, 2), -1, np.intp),
+                       np.zeros((n, 2)), np.zeros((n, 2)))  # fmt: skip
+            held, _ = law._e1_arrays(
+                q, psi + rng.normal(0.0, 0.3, n), psi_ref, v, episode, side.copy(), going_on,
+                np.full((n, 3), -1, np.intp), pairs, centre, d_lim, d_lim + 0.25, scratch,
+            )  # fmt: skip
+        held = held.copy()
+        held[rng.random(n) < 0.15] = -1
+        into = (side, np.full((n, 2), np.nan), np.full((n, 2), -1, dtype=np.intp),
+                rng.normal(0.0, 3.0, (n, 2)), rng.normal(0.0, 3.0, (n, 2)))  # fmt: skip
+        mine, ref_into = tuple(a.copy() for a in into), tuple(a.copy() for a in into)
+        args = (q, psi, psi_ref, v, episode, side, going_on, held, pairs, centre, d_lim,
+                d_lim + 0.25)  # fmt: skip
+        got = law._e1_rows(*args, mine)
+        with monkeypatch.context() as mp:
+            mp.setattr(fl, "_SMALL_FLEET_N", -1)
+            mp.setattr(avs, "SMALL_PAIR_LIMIT", -1)
+            ref = law._e1_arrays(*args, ref_into)
+        assert _bits(ref[0]) == _bits(got[0]) and ref[1] == got[1], trial
+        for a, b in zip(ref_into, mine, strict=True):
+            assert a.dtype == b.dtype and _bits(a) == _bits(b), trial
+        steered += int(got[1] or np.any(np.isfinite(mine[1])))
+        held_kept += int(np.any((held[:, 0] >= 0) & (ref[0][:, 0] >= 0)))
+    assert steered > 300 and held_kept > 100
