@@ -11,7 +11,7 @@ Angles are radians CCW from +x (spec section 0).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -50,10 +50,27 @@ class Pairs:
     o: IntArray
     d: FloatArray
     z: FloatArray
+    # the bearings beta (eq 1) as floats, once per pair list: the LTM and E1's candidates
+    # (with another radius, the same beta) both need them (see `bearings`)
+    _beta: list[float] | None = field(default=None, init=False, compare=False, repr=False)
 
     @property
     def k(self) -> int:
         return int(self.i.shape[0])
+
+
+def bearings(pairs: Pairs) -> list[float]:
+    """`cone`'s beta as floats, computed once per Pairs (its arrays are never written).
+
+    arctan2 stays in numpy, on new contiguous arrays as in `cone` (whose -d[:, 1], -d[:, 0]
+    are new arrays), since libm's results differ.
+    """
+    beta = pairs._beta
+    if beta is None:
+        dv = pairs.d.tolist()
+        beta = np.arctan2(np.array([-y for _, y in dv]), np.array([-x for x, _ in dv])).tolist()
+        object.__setattr__(pairs, "_beta", beta)  # a memo, not a change of the pair list
+    return beta
 
 
 def _check_points(q: FloatArray, name: str) -> FloatArray:
@@ -114,19 +131,17 @@ def cone_lists(pairs: Pairs, d_lim: FloatArray) -> tuple[list[float], list[float
     arctan2 and arcsin stay in numpy, each on a new contiguous array as in `cone` (whose
     -d[:, 1], -d[:, 0] and ratio are new arrays), since libm's results differ.
     """
-    return _cone_of_lists(pairs.d.tolist(), pairs.z.tolist(), pairs.o.tolist(), d_lim.tolist())
+    return bearings(pairs), _alpha_of_lists(pairs.z.tolist(), pairs.o.tolist(), d_lim.tolist())
 
 
-def _cone_of_lists(
-    dv: list[list[float]], zl: list[float], ol: list[int], dl: list[float]
-) -> tuple[list[float], list[float]]:
-    """`cone_lists` of the pairs' d, z, o and d_lim as lists."""
-    beta = np.arctan2(np.array([-y for _, y in dv]), np.array([-x for x, _ in dv]))
+def _alpha_of_lists(zl: list[float], ol: list[int], dl: list[float]) -> list[float]:
+    """`cone`'s alpha from the pairs' z, o and d_lim as lists (arcsin in numpy)."""
     ratio = []
     for z, o in zip(zl, ol, strict=True):
         x = dl[o] / (1e-12 if z < 1e-12 else z)  # min(1, d_lim / max(z, 1e-12))
         ratio.append(1.0 if x > 1.0 else x)
-    return beta.tolist(), np.arcsin(np.array(ratio)).tolist()
+    out: list[float] = np.arcsin(np.array(ratio)).tolist()
+    return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -352,7 +367,7 @@ def _ltm_small(
         ol = pairs.o.tolist()
         zl = pairs.z.tolist()
         dl = d_lim.tolist()
-        beta_l, alpha_l = _cone_of_lists(pairs.d.tolist(), zl, ol, dl)
+        beta_l, alpha_l = bearings(pairs), _alpha_of_lists(zl, ol, dl)
         lo = [(b - a) % TWO_PI for b, a in zip(beta_l, alpha_l, strict=True)]
         wd = [2.0 * a for a in alpha_l]
         order = [0] if k == 1 else sorted(range(k), key=lambda j: (il[j], lo[j]))

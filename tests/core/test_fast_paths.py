@@ -595,6 +595,12 @@ def test_cone_lists_equal_the_cone_arrays() -> None:
         beta, alpha = lt.cone(pairs, d_lim)
         beta_l, alpha_l = lt.cone_lists(pairs, d_lim)
         assert _bits(beta) == _bits(np.array(beta_l)) and _bits(alpha) == _bits(np.array(alpha_l))
+        # the bearings are a memo of the pair list: another radius, the same beta (one call)
+        beta_2, alpha_2 = lt.cone_lists(pairs, d_lim + 0.25)
+        assert beta_2 is beta_l and lt.bearings(pairs) is beta_l
+        assert _bits(lt.cone(pairs, d_lim + 0.25)[1]) == _bits(np.array(alpha_2))
+        fresh = lt.Pairs(pairs.i, pairs.o, pairs.d, pairs.z)
+        assert fresh == pairs and lt.bearings(fresh) == beta_l  # (not compared, not shared)
 
 
 def test_choose_small_masks_equal_the_vectorised_masks(monkeypatch: pytest.MonkeyPatch) -> None:
