@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -267,9 +268,11 @@ class Candidates:
         )  # fmt: skip
 
 
-@dataclass(frozen=True, slots=True)
-class CandidateRows:
-    """`Candidates`' columns as lists (the values the arrays hold, `tolist()` of each)."""
+class CandidateRows(NamedTuple):
+    """`Candidates`' columns as lists (the values the arrays hold, `tolist()` of each).
+
+    A NamedTuple: made once or twice per E1 tick, ~1 us cheaper than a frozen dataclass.
+    """
 
     aircraft: list[int]
     kind: list[int]
