@@ -565,8 +565,8 @@ def _candidates_small(
 ) -> Candidates:
     """`candidates` in plain floats for few pairs, bit for bit (tests/core/test_fast_paths.py)."""
     return candidate_rows(
-        q, psi_ref, rows, pairs, centre, d_lim, r_av, fov, delta, dr_max_m, r_min_m, l_b_m,
-        subgoal_margin_m,
+        q.tolist(), psi_ref.tolist(), rows.tolist(), pairs, centre, d_lim, r_av, fov, delta,
+        dr_max_m, r_min_m, l_b_m, subgoal_margin_m,
     ).candidates()  # fmt: skip
 
 
@@ -576,9 +576,9 @@ def small_rows(n: int, k: int) -> bool:
 
 
 def candidate_rows(
-    q: FloatArray,
-    psi_ref: FloatArray,
-    rows: BoolArray,
+    ql: list[list[float]],
+    pr: list[float],
+    rl: list[bool],
     pairs: Pairs,
     centre: FloatArray,
     d_lim: FloatArray,
@@ -590,19 +590,18 @@ def candidate_rows(
     l_b_m: float,
     subgoal_margin_m: float,
 ) -> CandidateRows:
-    """`_candidates_small`'s rows as lists (_NO_ROWS: none), for the law's small E1 path.
+    """`_candidates_small` on lists (q, psi_ref and rows as lists; _NO_ROWS: no candidate),
+    for the law's small E1 path.
 
     The same operations in the same order as candidates, _linear_sectors, gap_admissible
     and dead_end; arctan2, arcsin, arccos and exp stay in numpy (one call each over all
     rows), whose results differ from libm's in the last bit.
     """
     il = pairs.i.tolist()
-    rl = rows.tolist()
     sel = [j for j in range(pairs.k) if rl[il[j]]]
     if not sel:
         return _NO_ROWS
     beta, alpha = cone_lists(pairs, r_av)  # elementwise: the same values as on the subset
-    pr = psi_ref.tolist()
     # intervals (pair index, lo, hi) relative to psi_ref, the +-pi copies, clipped to the FOV
     src: list[int] = []
     lo_l: list[float] = []
@@ -677,7 +676,7 @@ def candidate_rows(
         g0 = g1
     c_n = len(air)
     width = [b - a for a, b in zip(start, stop, strict=True)]
-    ql, ol = q.tolist(), pairs.o.tolist()
+    ol = pairs.o.tolist()
     zl, ravl = pairs.z.tolist(), r_av.tolist()
     direction = [0.0] * c_n
     subgoal = [(0.0, 0.0)] * c_n

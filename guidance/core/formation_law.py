@@ -1664,10 +1664,8 @@ class GuidanceLaw:
             )
 
         if n <= _SMALL_FLEET_N and avs.small_rows(n, pairs.k):  # lists, ~25 numpy calls fewer
-            chl, csl, cr = self._choose_rows(
-                q, psi, psi_ref, rows, side, pairs, centre, d_lim, r_av,
-                (psi.tolist(), psi_ref.tolist(), side.tolist()),
-            )  # fmt: skip
+            lists = (q.tolist(), psi.tolist(), psi_ref.tolist(), rows.tolist(), side.tolist())
+            chl, csl, cr = self._choose_rows(q, psi, pairs, centre, d_lim, r_av, lists)
             return np.array(chl, dtype=np.intp), np.array(csl, dtype=np.intp), cr.candidates()
         cand = find(rows, 0.5 * math.pi)
         chosen, chosen_side = avs.select(cand, n, psi, psi_ref, side, prm.tie_tolerance)
@@ -1752,9 +1750,9 @@ class GuidanceLaw:
         """`_e1_arrays` for a small fleet on lists, bit for bit (the same steps as its small
         paths: _choose_rows, _hold_rows, _follow_rows)."""
         n = q.shape[0]
-        pr, sl = psi_ref.tolist(), side.tolist()
+        ql, pr, sl = q.tolist(), psi_ref.tolist(), side.tolist()
         chl, csl, cr = self._choose_rows(
-            q, psi, psi_ref, episode, side, pairs, centre, d_lim, r_av, (psi.tolist(), pr, sl)
+            q, psi, pairs, centre, d_lim, r_av, (ql, psi.tolist(), pr, episode.tolist(), sl)
         )
         if not cr.aircraft:  # as _hold_passage: nothing chosen, nothing held
             return _full((n, 3), -1, np.intp), False
@@ -1764,7 +1762,7 @@ class GuidanceLaw:
         if max(chl) < 0:
             return e1_pick, False
         any_gap = _follow_rows(
-            chl, csl, cr, q.tolist(), v.tolist(), self.plant == Plant.FW, self.limits.v_min_m_s,
+            chl, csl, cr, ql, v.tolist(), self.plant == Plant.FW, self.limits.v_min_m_s,
             self.params.v_ref_m_s, into,
         )  # fmt: skip
         return e1_pick, any_gap
@@ -1773,34 +1771,30 @@ class GuidanceLaw:
         self,
         q: FloatArray,
         psi: FloatArray,
-        psi_ref: FloatArray,
-        rows: BoolArray,
-        side: IntArray,
         pairs: Pairs,
         centre: FloatArray,
         d_lim: FloatArray,
         r_av: FloatArray,
-        lists: tuple[list[float], list[float], list[int]],
+        lists: tuple[list[list[float]], list[float], list[float], list[bool], list[int]],
     ) -> tuple[list[int], list[int], avs.CandidateRows]:
         """`_choose` for a small fleet on lists, bit for bit: the same steps on the candidate
         rows (avs.candidate_rows, avs.select_rows), the choice and its side as lists.
 
-        lists: psi, psi_ref and side as lists.
+        lists: q, psi, psi_ref, rows and side as lists.
         """
         prm, n = self.params, q.shape[0]
-        hl, pr, sl = lists
+        ql, hl, pr, rl, sl = lists
         margin = prm.m_s_m + prm.m_a_m
 
-        def find(mask: BoolArray, fov: float) -> avs.CandidateRows:
+        def find(mask: list[bool], fov: float) -> avs.CandidateRows:
             return avs.candidate_rows(
-                q, psi_ref, mask, pairs, centre, d_lim, r_av, fov, prm.delta, prm.dr_max_m,
+                ql, pr, mask, pairs, centre, d_lim, r_av, fov, prm.delta, prm.dr_max_m,
                 self.limits.r_min_m, prm.l_b_m, margin,
             )  # fmt: skip
 
-        cr = find(rows, 0.5 * math.pi)
+        cr = find(rl, 0.5 * math.pi)
         chl, csl = avs.select_rows(cr, n, hl, pr, sl, prm.tie_tolerance)
         # flips and retries as in `_choose`
-        rl = rows.tolist()
         flips = [
             r and s != 0 and c >= 0 and cs != s
             for r, s, c, cs in zip(rl, sl, chl, csl, strict=True)
@@ -1815,7 +1809,7 @@ class GuidanceLaw:
         retry = [r and (c < 0 or f) for r, c, f in zip(rl, chl, flips, strict=True)]
         if not any(retry):
             return chl, csl, cr
-        back = find(np.array(retry, dtype=bool), math.pi)
+        back = find(retry, math.pi)
         ch2, cs2 = avs.select_rows(back, n, hl, pr, sl, prm.tie_tolerance)
         if not back.aircraft:  # no row of ch2 is >= 0: nothing changes
             return chl, csl, cr

@@ -176,7 +176,9 @@ def test_fast_paths_equal_vectorised_along_the_s1_mission(monkeypatch: pytest.Mo
     fast_rows, fast_select_rows = avs.candidate_rows, avs.select_rows
 
     def rows(*a):  # the law's small E1 path: the rows, against the vectorised candidates
-        got, ref = fast_rows(*a), vec(fast_cand, *a)
+        ql, pr, rl = a[:3]  # lists: q, psi_ref, rows
+        arrays = (np.array(ql).reshape(-1, 2), np.array(pr), np.array(rl, dtype=bool))
+        got, ref = fast_rows(*a), vec(fast_cand, *arrays, *a[3:])
         assert all(_same(getattr(ref, f), getattr(got.candidates(), f)) for f in CAND_FIELDS)
         calls["cand"] += 1
         return got
