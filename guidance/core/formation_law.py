@@ -819,28 +819,35 @@ def e1_episodes(
     """
     n = blocked.shape[0]
     if n <= _SMALL_FLEET_N:
-        bl = blocked.tolist()
         cl = [True] * n if ctrl is None else ctrl.tolist()
-        lm = [m == esc.MODE_LM for m in mode.tolist()]
-        bt = [t if b and c else x for b, c, x in zip(bl, cl, state.blocked_t.tolist(), strict=True)]
-        # t - NaN (never blocked) <= hold is False, as in numpy
-        ep = [
-            c and (b or (t - x) <= hold_s or m) for c, b, x, m in zip(cl, bl, bt, lm, strict=True)
-        ]
-        on = [e and e0 for e, e0 in zip(ep, state.episode.tolist(), strict=True)]
-        sd = [s if o else 0 for o, s in zip(on, state.side.tolist(), strict=True)]
-        fd = (
-            np.array([f_dis if e or m else 1.0 for e, m in zip(ep, lm, strict=True)])
-            if any(ep) or any(lm)
-            else None
-        )
+        bt: list[float] = []
+        ep: list[bool] = []
+        on: list[bool] = []
+        sd: list[int] = []
+        fd_l: list[float] = []
+        any_lm = False
+        for b, c, x, m, e0, s0 in zip(
+            blocked.tolist(), cl, state.blocked_t.tolist(), mode.tolist(),
+            state.episode.tolist(), state.side.tolist(), strict=True,
+        ):  # fmt: skip
+            lm = m == esc.MODE_LM
+            any_lm = any_lm or lm
+            x = t if b and c else x
+            e = c and (b or (t - x) <= hold_s or lm)  # t - NaN (never blocked) <= hold: False
+            o = e and e0
+            bt.append(x)
+            ep.append(e)
+            on.append(o)
+            sd.append(s0 if o else 0)
+            fd_l.append(f_dis if e or lm else 1.0)
+        flags = np.array(ep + on, dtype=bool).reshape(2, n)  # (rows: contiguous; cheaper)
         return (
             np.array(bt, dtype=np.float64),
-            np.array(ep, dtype=bool),
+            flags[0],
             np.array(sd, dtype=np.intp),
-            np.array(on, dtype=bool),
+            flags[1],
             sum(ep),
-            fd,
+            np.array(fd_l) if any_lm or any(ep) else None,
         )
     blocked_t = np.where(blocked if ctrl is None else blocked & ctrl, t, state.blocked_t)
     recent = (t - blocked_t) <= hold_s  # NaN (never blocked) compares False, quietly
