@@ -981,31 +981,32 @@ def _hold_rows(
     The same tests row by row, in the candidates' order (kinematics.wrap_float is wrap).
     """
     out = list(chosen)
-    air, kind, pk, adm = cr.aircraft, cr.kind, cr.p, cr.admissible
-    cside = [
-        1 if wrap_float(d - pr[a]) >= 0.0 else -1 for d, a in zip(cr.direction, air, strict=True)
-    ]
-    # a passage's identity: (kind, bounds a, b) for a gap, (kind, side, -1) for an open sector
-    ident = [
-        (b[0], b[1]) if k == avs.KIND_GAP else (cs, -1)
-        for k, b, cs in zip(kind, cr.bounds, cside, strict=True)
-    ]
+    air, kind, pk, adm, direction = cr.aircraft, cr.kind, cr.p, cr.admissible, cr.direction
+    memo: dict[int, tuple[int, tuple[int, int]]] = {}
+
+    def side_ident(r: int) -> tuple[int, tuple[int, int]]:
+        """Row r's side and identity: (kind, bounds a, b) for a gap, (kind, side, -1) for an
+        open sector; per row on demand (each row's values depend on that row only)."""
+        got = memo.get(r)
+        if got is None:
+            cs = 1 if wrap_float(direction[r] - pr[air[r]]) >= 0.0 else -1
+            b = cr.bounds[r]
+            got = memo[r] = (cs, (b[0], b[1]) if kind[r] == avs.KIND_GAP else (cs, -1))
+        return got
+
     for i in range(len(out)):
         if not (going[i] and out[i] >= 0 and hl[i][0] >= 0):
             continue
         k_i, b_i, sd = hl[i][0], (hl[i][1], hl[i][2]), sides[i]
         for r, a in enumerate(air):
-            if (
-                a == i
-                and adm[r]
-                and kind[r] == k_i
-                and ident[r] == b_i
-                and (sd == 0 or cside[r] == sd)
-            ):
+            if a != i or not adm[r] or kind[r] != k_i:
+                continue
+            cs, ident = side_ident(r)
+            if ident == b_i and (sd == 0 or cs == sd):
                 if pk[r] >= ratio * pk[out[i]]:
                     out[i] = r
                 break
-    pick = [(kind[o], *ident[o]) if o >= 0 else (-1, -1, -1) for o in out]
+    pick = [(kind[o], *side_ident(o)[1]) if o >= 0 else (-1, -1, -1) for o in out]
     return out, pick
 
 
