@@ -26,6 +26,7 @@ from guidance.core.light_transmission import (
     Pairs,
     cone,
     cone_lists,
+    pair_lists,
 )
 
 
@@ -215,7 +216,8 @@ def _look_ahead_blocked_small(
     ql, gl, cl, rl = q.tolist(), goal.tolist(), centre.tolist(), r_av.tolist()
     out = [False] * n
     seg: dict[int, tuple[float, float, float]] = {}
-    for i, o in zip(pairs.i.tolist(), pairs.o.tolist(), strict=True):
+    il, ol, _, _ = pair_lists(pairs)
+    for i, o in zip(il, ol, strict=True):
         if out[i]:
             continue
         q0, q1 = ql[i]
@@ -597,7 +599,7 @@ def candidate_rows(
     and dead_end; arctan2, arcsin, arccos and exp stay in numpy (one call each over all
     rows), whose results differ from libm's in the last bit.
     """
-    il = pairs.i.tolist()
+    il, ol, zl, _ = pair_lists(pairs)
     sel = [j for j in range(pairs.k) if rl[il[j]]]
     if not sel:
         return _NO_ROWS
@@ -676,8 +678,7 @@ def candidate_rows(
         g0 = g1
     c_n = len(air)
     width = [b - a for a, b in zip(start, stop, strict=True)]
-    ol = pairs.o.tolist()
-    zl, ravl = pairs.z.tolist(), r_av.tolist()
+    ravl = r_av.tolist()
     direction = [0.0] * c_n
     subgoal = [(0.0, 0.0)] * c_n
     admissible = [True] * c_n

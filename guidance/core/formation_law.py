@@ -78,6 +78,7 @@ from guidance.core.light_transmission import (
     light_transmission,
     ltm_weight_table,
     near_pairs,
+    pair_lists,
 )
 from guidance.core.params import LawParams, Limits, Method, NavMode, Plant
 from guidance.core.potential_fields import (
@@ -437,13 +438,14 @@ def _obstacle_repulsion_small(
     n = q.shape[0]
     if not pairs.k:
         return np.zeros((n, 2)), np.zeros(n, dtype=bool)
-    ol, zl, dll = pairs.o.tolist(), pairs.z.tolist(), d_lim.tolist()
+    il, ol, zl, dvec = pair_lists(pairs)
+    dll = d_lim.tolist()
     rho0 = prm.rho0_m
     s_all = [z - dll[o] for z, o in zip(zl, ol, strict=True)]  # eq 9's s per pair
     dom = [(j, s) for j, s in enumerate(s_all) if s <= rho0]
     if not dom:
         return np.zeros((n, 2)), np.zeros(n, dtype=bool)
-    il, dvec, w2l = pairs.i.tolist(), pairs.d.tolist(), w2.tolist()
+    w2l = w2.tolist()
     b0, c0 = prm.b0_bar, prm.c0_m
     # eq 9 (barrier_phi): x = s_eff / c, s_eff = max(s, S_EFF_MIN_M); eqs 32-33 (bump_s):
     # the cosine's argument for the pairs on it

@@ -53,10 +53,25 @@ class Pairs:
     # the bearings beta (eq 1) as floats, once per pair list: the LTM and E1's candidates
     # (with another radius, the same beta) both need them (see `bearings`)
     _beta: list[float] | None = field(default=None, init=False, compare=False, repr=False)
+    # i, o, z and d as lists, once per pair list, for the small paths (see `pair_lists`)
+    _lists: PairLists | None = field(default=None, init=False, compare=False, repr=False)
 
     @property
     def k(self) -> int:
         return int(self.i.shape[0])
+
+
+PairLists = tuple[list[int], list[int], list[float], list[list[float]]]
+
+
+def pair_lists(pairs: Pairs) -> PairLists:
+    """(i, o, z, d) of the pairs as lists, made once per Pairs (its arrays are never written):
+    the LTM, E1's look-ahead and candidates and the obstacle repulsion all read them."""
+    got = pairs._lists
+    if got is None:
+        got = (pairs.i.tolist(), pairs.o.tolist(), pairs.z.tolist(), pairs.d.tolist())
+        object.__setattr__(pairs, "_lists", got)  # a memo, not a change of the pair list
+    return got
 
 
 def bearings(pairs: Pairs) -> list[float]:
@@ -67,7 +82,7 @@ def bearings(pairs: Pairs) -> list[float]:
     """
     beta = pairs._beta
     if beta is None:
-        dv = pairs.d.tolist()
+        dv = pair_lists(pairs)[3]
         beta = np.arctan2(np.array([-y for _, y in dv]), np.array([-x for x, _ in dv])).tolist()
         object.__setattr__(pairs, "_beta", beta)  # a memo, not a change of the pair list
     return beta
@@ -131,7 +146,8 @@ def cone_lists(pairs: Pairs, d_lim: FloatArray) -> tuple[list[float], list[float
     arctan2 and arcsin stay in numpy, each on a new contiguous array as in `cone` (whose
     -d[:, 1], -d[:, 0] and ratio are new arrays), since libm's results differ.
     """
-    return bearings(pairs), _alpha_of_lists(pairs.z.tolist(), pairs.o.tolist(), d_lim.tolist())
+    _, ol, zl, _ = pair_lists(pairs)
+    return bearings(pairs), _alpha_of_lists(zl, ol, d_lim.tolist())
 
 
 def _alpha_of_lists(zl: list[float], ol: list[int], dl: list[float]) -> list[float]:
@@ -363,9 +379,7 @@ def _ltm_small(
     collided = [False] * n
     k = pairs.k
     if k:
-        il = pairs.i.tolist()
-        ol = pairs.o.tolist()
-        zl = pairs.z.tolist()
+        il, ol, zl, _ = pair_lists(pairs)
         dl = d_lim.tolist()
         beta_l, alpha_l = bearings(pairs), _alpha_of_lists(zl, ol, dl)
         lo = [(b - a) % TWO_PI for b, a in zip(beta_l, alpha_l, strict=True)]

@@ -603,6 +603,9 @@ def test_cone_lists_equal_the_cone_arrays() -> None:
         assert _bits(lt.cone(pairs, d_lim + 0.25)[1]) == _bits(np.array(alpha_2))
         fresh = lt.Pairs(pairs.i, pairs.o, pairs.d, pairs.z)
         assert fresh == pairs and lt.bearings(fresh) == beta_l  # (not compared, not shared)
+        lists = lt.pair_lists(pairs)
+        assert lists == (pairs.i.tolist(), pairs.o.tolist(), pairs.z.tolist(), pairs.d.tolist())
+        assert lt.pair_lists(pairs) is lists and lt.pair_lists(fresh) is not lists
 
 
 def test_choose_small_masks_equal_the_vectorised_masks(monkeypatch: pytest.MonkeyPatch) -> None:
