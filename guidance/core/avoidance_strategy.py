@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -25,6 +26,7 @@ from guidance.core.light_transmission import (
     Pairs,
     cone,
     cone_lists,
+    pair_lists,
 )
 
 
@@ -214,7 +216,8 @@ def _look_ahead_blocked_small(
     ql, gl, cl, rl = q.tolist(), goal.tolist(), centre.tolist(), r_av.tolist()
     out = [False] * n
     seg: dict[int, tuple[float, float, float]] = {}
-    for i, o in zip(pairs.i.tolist(), pairs.o.tolist(), strict=True):
+    il, ol, _, _ = pair_lists(pairs)
+    for i, o in zip(il, ol, strict=True):
         if out[i]:
             continue
         q0, q1 = ql[i]
@@ -251,6 +254,55 @@ class Candidates:
     width: FloatArray  # |S_k|
     # obstacles bounding a gap passage (a, b), -1 for open sectors; (C, 2)
     bounds: IntArray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.intp))
+    # the same rows as Python lists, from the small path (None otherwise): its small-fleet
+    # consumers (_select_small, the law's _hold_passage_small and follow_passages) read
+    # these instead of turning the arrays back into lists
+    rows: CandidateRows | None = field(default=None, compare=False, repr=False)
+
+    def as_rows(self) -> CandidateRows:
+        """The rows as lists: the small path's own, else the arrays' `tolist()`."""
+        if self.rows is not None:
+            return self.rows
+        return CandidateRows(
+            self.aircraft.tolist(), self.kind.tolist(), self.direction.tolist(),
+            self.p.tolist(), self.subgoal.tolist(), self.admissible.tolist(),
+            self.bounds.tolist(), self.width.tolist(),
+        )  # fmt: skip
+
+
+class CandidateRows(NamedTuple):
+    """`Candidates`' columns as lists (the values the arrays hold, `tolist()` of each).
+
+    A NamedTuple: made once or twice per E1 tick, ~1 us cheaper than a frozen dataclass.
+    """
+
+    aircraft: list[int]
+    kind: list[int]
+    direction: list[float]
+    p: list[float]
+    subgoal: list[tuple[float, float]]
+    admissible: list[bool]
+    bounds: list[tuple[int, int]]
+    width: list[float]
+
+    def candidates(self) -> Candidates:
+        """The rows as `Candidates` arrays (carrying these lists)."""
+        if self is _NO_ROWS:
+            return _NO_CANDIDATES
+        c_n = len(self.aircraft)
+        fl = np.array(self.direction + self.p + self.width, dtype=np.float64).reshape(3, c_n)
+        ix = np.array(self.aircraft + self.kind, dtype=np.intp).reshape(2, c_n)  # (flat: cheaper)
+        return Candidates(
+            ix[0],
+            ix[1],
+            fl[0],
+            fl[1],
+            np.array(self.subgoal).reshape(c_n, 2),
+            np.array(self.admissible, dtype=bool),
+            fl[2],
+            np.array(self.bounds, dtype=np.intp).reshape(c_n, 2),
+            self,
+        )
 
 
 def _linear_sectors(
@@ -484,10 +536,18 @@ def _wrap1(x: float) -> float:
     return math.pi - ((math.pi - x) % TWO_PI)
 
 
-def _empty_candidates() -> Candidates:
+def _make_empty_candidates() -> Candidates:
     e_i = np.zeros(0, dtype=np.intp)
     e_f = np.zeros(0)
-    return Candidates(e_i, e_i, e_f, e_f, np.zeros((0, 2)), np.zeros(0, bool), e_f)
+    out = Candidates(e_i, e_i, e_f, e_f, np.zeros((0, 2)), np.zeros(0, bool), e_f)
+    for a in (e_i, e_f, out.subgoal, out.admissible, out.bounds):
+        a.setflags(write=False)  # shared by every call: nobody may write into it
+    return out
+
+
+# no candidate: one read-only instance for the small path (7 arrays fewer per call)
+_NO_CANDIDATES = _make_empty_candidates()
+_NO_ROWS = CandidateRows([], [], [], [], [], [], [], [])
 
 
 def _candidates_small(
@@ -505,19 +565,45 @@ def _candidates_small(
     l_b_m: float,
     subgoal_margin_m: float,
 ) -> Candidates:
-    """`candidates` in plain floats for few pairs, bit for bit (tests/core/test_fast_paths.py).
+    """`candidates` in plain floats for few pairs, bit for bit (tests/core/test_fast_paths.py)."""
+    return candidate_rows(
+        q.tolist(), psi_ref.tolist(), rows.tolist(), pairs, centre, d_lim, r_av, fov, delta,
+        dr_max_m, r_min_m, l_b_m, subgoal_margin_m,
+    ).candidates()  # fmt: skip
+
+
+def small_rows(n: int, k: int) -> bool:
+    """Whether `candidate_rows` serves n aircraft with k pairs (the small path's limits)."""
+    return k <= SMALL_PAIR_LIMIT and n <= SMALL_AIRCRAFT_LIMIT
+
+
+def candidate_rows(
+    ql: list[list[float]],
+    pr: list[float],
+    rl: list[bool],
+    pairs: Pairs,
+    centre: FloatArray,
+    d_lim: FloatArray,
+    r_av: FloatArray,
+    fov: float,
+    delta: float,
+    dr_max_m: float,
+    r_min_m: float,
+    l_b_m: float,
+    subgoal_margin_m: float,
+) -> CandidateRows:
+    """`_candidates_small` on lists (q, psi_ref and rows as lists; _NO_ROWS: no candidate),
+    for the law's small E1 path.
 
     The same operations in the same order as candidates, _linear_sectors, gap_admissible
     and dead_end; arctan2, arcsin, arccos and exp stay in numpy (one call each over all
     rows), whose results differ from libm's in the last bit.
     """
-    il = pairs.i.tolist()
-    rl = rows.tolist()
+    il, ol, zl, _ = pair_lists(pairs)
     sel = [j for j in range(pairs.k) if rl[il[j]]]
     if not sel:
-        return _empty_candidates()
+        return _NO_ROWS
     beta, alpha = cone_lists(pairs, r_av)  # elementwise: the same values as on the subset
-    pr = psi_ref.tolist()
     # intervals (pair index, lo, hi) relative to psi_ref, the +-pi copies, clipped to the FOV
     src: list[int] = []
     lo_l: list[float] = []
@@ -538,7 +624,7 @@ def _candidates_small(
             hi_l.append(hi)
     n_int = len(src)
     if n_int == 0:
-        return _empty_candidates()
+        return _NO_ROWS
     ai_l = [il[j] for j in src]
     # _linear_sectors: per aircraft, merged intervals; sectors in order low-open, gaps, up-open
     order = [0] if n_int == 1 else sorted(range(n_int), key=lambda x: (ai_l[x], lo_l[x]))
@@ -592,8 +678,7 @@ def _candidates_small(
         g0 = g1
     c_n = len(air)
     width = [b - a for a, b in zip(start, stop, strict=True)]
-    ql, ol = q.tolist(), pairs.o.tolist()
-    zl, ravl = pairs.z.tolist(), r_av.tolist()
+    ravl = r_av.tolist()
     direction = [0.0] * c_n
     subgoal = [(0.0, 0.0)] * c_n
     admissible = [True] * c_n
@@ -698,18 +783,7 @@ def _candidates_small(
         subgoal[r] = (q0 + ell * math.cos(phi), q1 + ell * math.sin(phi))
     xi = np.exp(np.array(expo)).tolist()
     p = [w / TWO_PI * x for w, x in zip(width, xi, strict=True)]
-    fl = np.array(direction + p + width, dtype=np.float64).reshape(3, c_n)  # (flat: cheaper)
-    ix = np.array(air + kind, dtype=np.intp).reshape(2, c_n)
-    return Candidates(
-        ix[0],
-        ix[1],
-        fl[0],
-        fl[1],
-        np.array(subgoal).reshape(c_n, 2),
-        np.array(admissible, dtype=bool),
-        fl[2],
-        np.array(bounds, dtype=np.intp).reshape(c_n, 2),
-    )
+    return CandidateRows(air, kind, direction, p, subgoal, admissible, bounds, width)
 
 
 def _select_small(
@@ -721,15 +795,27 @@ def _select_small(
     tie_tolerance: float,
 ) -> tuple[IntArray, IntArray]:
     """`select` in plain floats for few candidates (the same operations, bit for bit)."""
-    adm = cand.admissible.tolist()
+    chosen, chosen_side = select_rows(
+        cand.as_rows(), n, heading.tolist(), psi_ref.tolist(), side.tolist(), tie_tolerance
+    )
+    return np.array(chosen, dtype=np.intp), np.array(chosen_side, dtype=np.intp)
+
+
+def select_rows(
+    cr: CandidateRows,
+    n: int,
+    hl: list[float],
+    pr: list[float],
+    sl: list[int],
+    tie_tolerance: float,
+) -> tuple[list[int], list[int]]:
+    """`_select_small` on lists: (heading, psi_ref, side) as lists, the choice as lists."""
+    adm = cr.admissible
     ok = [r for r in range(len(adm)) if adm[r]]
     chosen = [-1] * n
     chosen_side = [0] * n
     if ok:
-        air_l = cand.aircraft.tolist()
-        dl = cand.direction.tolist()
-        pl = cand.p.tolist()
-        pr, hl, sl = psi_ref.tolist(), heading.tolist(), side.tolist()
+        air_l, dl, pl = cr.aircraft, cr.direction, cr.p
         rows = []
         has_side = [False] * n
         for r in ok:
@@ -759,4 +845,4 @@ def _select_small(
         for a, (_, r, cs) in top.items():
             chosen[a] = r
             chosen_side[a] = cs
-    return np.array(chosen, dtype=np.intp), np.array(chosen_side, dtype=np.intp)
+    return chosen, chosen_side
