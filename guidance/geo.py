@@ -63,6 +63,16 @@ def _wrap_180(deg: FloatArray) -> FloatArray:
     return np.asarray(np.where(w >= 180.0, -180.0, w), dtype=np.float64)
 
 
+def wgs84_radii_m(lat_deg: float, alt_m: float = 0.0) -> tuple[float, float]:
+    """(metres per radian of latitude, metres per radian of longitude) at lat_deg, alt_m:
+    the WGS84 meridional radius M + h and (prime-vertical radius N + h) cos(lat)."""
+    s = math.sin(math.radians(lat_deg))
+    w = math.sqrt(1.0 - WGS84_E2 * s * s)
+    n = WGS84_A_M / w
+    m = WGS84_A_M * (1.0 - WGS84_E2) / (w * w * w)
+    return m + alt_m, (n + alt_m) * math.cos(math.radians(lat_deg))
+
+
 @dataclass(frozen=True, slots=True)
 class LocalFrame:
     """A local ENU frame at a mission origin, by an equirectangular map with WGS84 radii.
@@ -116,11 +126,7 @@ class LocalFrame:
         """(metres per radian of latitude, metres per radian of longitude) at the origin."""
         if self.radius_m is not None:
             return self.radius_m, self.radius_m * math.cos(math.radians(self.lat_deg))
-        s = math.sin(math.radians(self.lat_deg))
-        w = math.sqrt(1.0 - WGS84_E2 * s * s)
-        n = WGS84_A_M / w
-        m = WGS84_A_M * (1.0 - WGS84_E2) / (w * w * w)
-        return m + self.alt_m, (n + self.alt_m) * math.cos(math.radians(self.lat_deg))
+        return wgs84_radii_m(self.lat_deg, self.alt_m)
 
     def to_enu(self, lat_deg: ArrayLike, lon_deg: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """(lat, lon) degrees -> (x east, y north) metres; broadcasts like numpy."""

@@ -29,6 +29,7 @@ from enum import StrEnum
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from guidance.geo import wgs84_radii_m
 from guidance.mavlink.errors import LinkError
 
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -85,8 +86,6 @@ _TYPEMASK_POS_VEL = (
     | mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
     | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 )
-
-EARTH_RADIUS_M = 6_378_137.0  # WGS-84 equatorial radius (small-offset placement only)
 
 
 class AutopilotKind(StrEnum):
@@ -183,12 +182,15 @@ class Where:
 
 
 def _offset_latlon(
-    lat_deg: float, lon_deg: float, east_m: float, north_m: float
+    lat_deg: float, lon_deg: float, east_m: float, north_m: float, alt_m: float = 0.0
 ) -> tuple[float, float]:
-    """Small-offset placement on the sphere (a few hundred metres at most)."""
-    dlat = math.degrees(north_m / EARTH_RADIUS_M)
-    dlon = math.degrees(east_m / (EARTH_RADIUS_M * math.cos(math.radians(lat_deg))))
-    return lat_deg + dlat, lon_deg + dlon
+    """Small-offset placement (a few hundred metres at most) with the WGS84 radii at the
+    point, the map a GNSS receiver and guidance.geo.LocalFrame use. A sphere here put PX4's
+    setpoint 0.09 deg off the commanded heading at 45 deg (its east scale is 0.3 % off at
+    mid latitudes): PX4 follows the line through that point, so every aircraft crabbed to
+    one side of its course by ~1.5 cm/s (S0's tracking error grew 4-7 cm by 8 s)."""
+    m_lat, m_lon = wgs84_radii_m(lat_deg, alt_m)
+    return lat_deg + math.degrees(north_m / m_lat), lon_deg + math.degrees(east_m / m_lon)
 
 
 def enu_heading_to_compass_deg(heading_rad: float) -> float:
@@ -471,7 +473,8 @@ class Px4Adapter(Adapter):
     ) -> list[mavlink.MAVLink_message]:
         dist = max(self.min_lookahead_m, speed_m_s * self.lookahead_s)
         c, s = math.cos(heading_rad), math.sin(heading_rad)
-        lat, lon = _offset_latlon(where.lat_deg, where.lon_deg, dist * c, dist * s)
+        alt = where.alt_amsl_m if math.isfinite(where.alt_amsl_m) else 0.0
+        lat, lon = _offset_latlon(where.lat_deg, where.lon_deg, dist * c, dist * s, alt)
         # NED velocity of the commanded course: north = speed sin(psi), east = speed cos(psi)
         msg = mavlink.MAVLink_set_position_target_global_int_message(
             where.time_boot_ms & 0xFFFFFFFF,

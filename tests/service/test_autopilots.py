@@ -7,6 +7,7 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from guidance.geo import LocalFrame
 from guidance.mavlink.autopilots import (
     PLANE_GUIDED,
     PLANE_LOITER,
@@ -18,6 +19,7 @@ from guidance.mavlink.autopilots import (
     Px4Adapter,
     UnsupportedAutopilot,
     Where,
+    _offset_latlon,
     detect_autopilot,
     enu_heading_to_compass_deg,
 )
@@ -102,7 +104,17 @@ def test_px4_modes() -> None:
     assert ad.stream_before_mode
 
 
-@pytest.mark.parametrize("psi", [0.0, 0.7, 2.0, -2.5])
+def test_px4_point_placement_is_the_local_frame_map() -> None:
+    frame = LocalFrame(WHERE.lat_deg, WHERE.lon_deg)
+    for k in range(16):
+        psi = -math.pi + k * math.pi / 8
+        east, north = 5 * math.cos(psi), 5 * math.sin(psi)
+        lat, lon = _offset_latlon(WHERE.lat_deg, WHERE.lon_deg, east, north)
+        x, y = frame.to_enu(lat, lon)
+        assert math.hypot(float(x) - east, float(y) - north) < 1e-6
+
+
+@pytest.mark.parametrize("psi", [0.0, 0.7, math.pi / 4, 2.0, -2.5])
 def test_px4_setpoint_ahead_on_heading(psi: float) -> None:
     ad = Px4Adapter(5, lookahead_s=2.0, min_lookahead_m=2.0)
     msg, speed = ad.setpoint(WHERE, psi, 3.0, 50.0)
@@ -115,12 +127,12 @@ def test_px4_setpoint_ahead_on_heading(psi: float) -> None:
     assert m.type_mask & mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE == 0
     assert m.type_mask & mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE == 0
     assert m.type_mask & mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
-    # the point: 6 m (2 s at 3 m/s) ahead along psi (ENU), to the 1e-7 deg quantum
-    r = 6_378_137.0
-    north = math.radians(m.lat_int / 1e7 - WHERE.lat_deg) * r
-    east = math.radians(m.lon_int / 1e7 - WHERE.lon_deg) * r * math.cos(math.radians(WHERE.lat_deg))
-    assert math.hypot(east, north) == pytest.approx(6.0, abs=0.02)
-    assert math.atan2(north, east) == pytest.approx(psi, abs=0.01)
+    # the point: 6 m (2 s at 3 m/s) ahead along psi (ENU) in the WGS84 map of a GNSS receiver
+    # (guidance.geo.LocalFrame), exactly to the 1e-7 deg quantum: a sphere's east scale is
+    # 0.3 % off here, a centimetre at 4 m, which PX4 turns into a steady crab off the course
+    frame = LocalFrame(WHERE.lat_deg, WHERE.lon_deg)
+    lat, lon = frame.to_geodetic(6.0 * math.cos(psi), 6.0 * math.sin(psi))
+    assert (m.lat_int, m.lon_int) == (round(float(lat) * 1e7), round(float(lon) * 1e7))
     assert (m.vx, m.vy) == pytest.approx((3.0 * math.sin(psi), 3.0 * math.cos(psi)), abs=1e-5)
     assert m.alt == pytest.approx(50.0)
     assert m.time_boot_ms == WHERE.time_boot_ms
