@@ -67,26 +67,21 @@ CASES = {
     "S6": ("paper-fig13-multi-obstacle.yaml", {"arrive_by": 15.0, "c_min": M_S, "s_min": D_COLL}),
 }
 
-# Known defect (issue 4, open): four cases pass in most runs but not all (measured after the
-# robustness work of 2026-12-12, 15-20 runs each). They still fly and assert everything on
+# Known defect (issue 4, open): three cases pass in most runs but not all (measured after the
+# robustness work of 2026-12-12, 15-25 runs each). They still fly and assert everything on
 # every run (the report shows XFAIL / XPASS); they do not gate the build.
-# - S6-px4, 2-3 runs in 10: a neighbour's E4 push sends uav1/uav2 toward row 2's obstacle
+# - S6-px4, 1-3 runs in 10: a neighbour's E4 push sends uav1/uav2 toward row 2's obstacle
 #   while it must turn the other way; clearance 0.04-0.25 m against 0.25 m (offline with
 #   2 cm + 1 deg observation noise S6 meets its acceptance in 11 of 16 seeds).
-# - S4-px4, 1-2 runs in 10: e_F(8 s) 1.0-2.8 m against 0.5 m, a follower re-forming late
-#   behind the gap (PX4's setpoint-ahead interface answers a heading change later than
-#   ArduPlane's heading command).
-# - S4-ardupilot, about 1 run in 15: e_F(8 s) 7.8 m once, a follower taking the other side
-#   of an obstacle.
-# - S0-px4, about 2 runs in 10: tracking error at 8 s 0.05-0.107 m against 0.10 m. In PX4
-#   offboard every aircraft, the leader too, drifts 4-7 cm right of its line (true heading
-#   ~0.07 deg below the command from the start, in every run; ArduPlane GUIDED < 1.5 cm):
-#   not yet explained.
+# - S4-px4, 1-4 runs in 10: e_F(8 s) 1.0-2.8 m against 0.5 m, a follower re-forming late
+#   behind the gap or taking the other side of an obstacle.
+# - S4-ardupilot, 1-4 runs in 10 (1 in 15 in an earlier series): e_F(8 s) up to 7.8 m, a
+#   follower taking the other side of an obstacle.
 FLAKY_ONLINE = pytest.mark.xfail(
     strict=False,
-    reason="issue 4: S0-px4, S4, S6-px4 not yet robust over MAVLink (see UNSTABLE's comment)",
+    reason="issue 4: S4 and S6-px4 not yet robust over MAVLink (see UNSTABLE's comment)",
 )
-UNSTABLE = {("S0", "px4"), ("S4", "px4"), ("S4", "ardupilot"), ("S6", "px4")}
+UNSTABLE = {("S4", "px4"), ("S4", "ardupilot"), ("S6", "px4")}
 PARAMS = [
     pytest.param(
         sid,
