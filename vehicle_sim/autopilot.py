@@ -280,6 +280,9 @@ _WGS84_A_M = 6378137.0
 _WGS84_E2 = (1.0 / 298.257223563) * (2.0 - 1.0 / 298.257223563)
 
 
+PX4_EARTH_RADIUS_M = 6_371_000.0  # CONSTANTS_RADIUS_OF_EARTH: PX4's MapProjection sphere
+
+
 @dataclass
 class AircraftGeo:
     """Local ENU <-> geodetic around the mission origin: equirectangular with WGS84 radii.
@@ -301,6 +304,20 @@ class AircraftGeo:
         w = math.sqrt(1.0 - _WGS84_E2 * s * s)
         self._m_lat = _WGS84_A_M * (1.0 - _WGS84_E2) / (w * w * w) + self.alt0_m
         self._m_lon = (_WGS84_A_M / w + self.alt0_m) * math.cos(math.radians(self.lat0_deg))
+
+    @property
+    def m_per_rad_lat(self) -> float:
+        """Metres per radian of latitude (M + h at the origin)."""
+        return self._m_lat
+
+    @property
+    def m_per_rad_lon(self) -> float:
+        """Metres per radian of longitude ((N + h) cos lat at the origin)."""
+        return self._m_lon
+
+    @property
+    def cos_lat0(self) -> float:
+        return math.cos(math.radians(self.lat0_deg))
 
     def to_local(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
         x = math.radians(lon_deg - self.lon0_deg) * self._m_lon
@@ -727,7 +744,15 @@ class Px4Autopilot(Autopilot):
             t.radius[i] = self.loiter_radius()
         elif not (mask & VELOCITY_IGNORE) and vxy > 1e-6:
             t.kind[i] = Kind.PATH
-            t.direction[i] = (msg.vy / vxy, msg.vx / vxy)  # NED -> ENU
+            # PX4 follows the line in its own local frame, the azimuthal projection of lat/lon
+            # on a sphere of CONSTANTS_RADIUS_OF_EARTH (MapProjection); the GNSS map (this
+            # world's frame) has WGS84 radii. A direction given in PX4's frame is, in the
+            # world, scaled per axis by the ratio of the two maps' metres per radian (~0.3 %
+            # east at mid latitudes: 0.09 deg at 45 deg, enough to crab off the course)
+            ve = msg.vy * self.geo.m_per_rad_lon / (PX4_EARTH_RADIUS_M * self.geo.cos_lat0)
+            vn = msg.vx * self.geo.m_per_rad_lat / PX4_EARTH_RADIUS_M
+            vw = math.hypot(ve, vn)
+            t.direction[i] = (ve / vw, vn / vw)  # NED -> ENU
         else:
             t.kind[i] = Kind.POINT
 

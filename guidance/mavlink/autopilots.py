@@ -181,14 +181,15 @@ class Where:
     alt_amsl_m: float = math.nan
 
 
+PX4_EARTH_RADIUS_M = 6_371_000.0  # CONSTANTS_RADIUS_OF_EARTH of PX4's MapProjection
+
+
 def _offset_latlon(
     lat_deg: float, lon_deg: float, east_m: float, north_m: float, alt_m: float = 0.0
 ) -> tuple[float, float]:
     """Small-offset placement (a few hundred metres at most) with the WGS84 radii at the
-    point, the map a GNSS receiver and guidance.geo.LocalFrame use. A sphere here put PX4's
-    setpoint 0.09 deg off the commanded heading at 45 deg (its east scale is 0.3 % off at
-    mid latitudes): PX4 follows the line through that point, so every aircraft crabbed to
-    one side of its course by ~1.5 cm/s (S0's tracking error grew 4-7 cm by 8 s)."""
+    point, the map a GNSS receiver and guidance.geo.LocalFrame use (see `setpoint` for how
+    PX4's own spherical frame is met)."""
     m_lat, m_lon = wgs84_radii_m(lat_deg, alt_m)
     return lat_deg + math.degrees(north_m / m_lat), lon_deg + math.degrees(east_m / m_lon)
 
@@ -475,6 +476,16 @@ class Px4Adapter(Adapter):
         c, s = math.cos(heading_rad), math.sin(heading_rad)
         alt = where.alt_amsl_m if math.isfinite(where.alt_amsl_m) else 0.0
         lat, lon = _offset_latlon(where.lat_deg, where.lon_deg, dist * c, dist * s, alt)
+        # PX4 follows the line through the point along the velocity in its own local frame,
+        # the projection of lat/lon on a sphere of 6,371,000 m (MapProjection); the point,
+        # placed in metres of the GNSS map, lands there along the commanded course scaled per
+        # axis by the two maps' metres per radian, so the velocity is given that same scaling:
+        # the line then passes through the aircraft and PX4's course is the commanded one
+        m_lat, m_lon = wgs84_radii_m(where.lat_deg, alt)
+        cos_lat = math.cos(math.radians(where.lat_deg))
+        c, s = c * PX4_EARTH_RADIUS_M * cos_lat / m_lon, s * PX4_EARTH_RADIUS_M / m_lat
+        norm = math.hypot(c, s)
+        c, s = c / norm, s / norm
         # NED velocity of the commanded course: north = speed sin(psi), east = speed cos(psi)
         msg = mavlink.MAVLink_set_position_target_global_int_message(
             where.time_boot_ms & 0xFFFFFFFF,

@@ -7,7 +7,7 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from guidance.geo import LocalFrame
+from guidance.geo import LocalFrame, wgs84_radii_m
 from guidance.mavlink.autopilots import (
     PLANE_GUIDED,
     PLANE_LOITER,
@@ -133,7 +133,15 @@ def test_px4_setpoint_ahead_on_heading(psi: float) -> None:
     frame = LocalFrame(WHERE.lat_deg, WHERE.lon_deg)
     lat, lon = frame.to_geodetic(6.0 * math.cos(psi), 6.0 * math.sin(psi))
     assert (m.lat_int, m.lon_int) == (round(float(lat) * 1e7), round(float(lon) * 1e7))
-    assert (m.vx, m.vy) == pytest.approx((3.0 * math.sin(psi), 3.0 * math.cos(psi)), abs=1e-5)
+    # the velocity: the commanded course as PX4's own frame sees it (lat/lon projected on its
+    # 6,371,000 m sphere), where the point above lies along it from the aircraft
+    m_lat, m_lon = wgs84_radii_m(WHERE.lat_deg)
+    k_e = 6_371_000.0 * math.cos(math.radians(WHERE.lat_deg)) / m_lon
+    k_n = 6_371_000.0 / m_lat
+    assert abs(k_e - 1.0) > 1e-3  # the two maps differ at this latitude (else nothing tested)
+    d_e, d_n = math.cos(psi) * k_e, math.sin(psi) * k_n
+    norm = math.hypot(d_e, d_n)
+    assert (m.vx, m.vy) == pytest.approx((3.0 * d_n / norm, 3.0 * d_e / norm), abs=1e-6)
     assert m.alt == pytest.approx(50.0)
     assert m.time_boot_ms == WHERE.time_boot_ms
 
