@@ -141,7 +141,9 @@ async def test_ardupilot_set_mode_message_and_disarm_in_flight_refused() -> None
 
 
 async def test_ardupilot_gcs_failsafe_at_fs_long_timeout_not_before() -> None:
-    async with sim_and_gcs("ardupilot", speed=10.0) as (sim, gcs):
+    # at 2x the 0.1 s window below is 50 ms of wall time: at 10x a loaded machine's 10 ms
+    # stall of the event loop put the (per-step) failsafe check 0.18 s late once
+    async with sim_and_gcs("ardupilot", speed=2.0) as (sim, gcs):
         for name, val in ((b"FS_LONG_TIMEOUT", 2.0), (b"FS_LONG_ACTN", 1.0)):
             gcs.send(c.MAVLink_param_set_message(1, 1, name, val, c.MAV_PARAM_TYPE_REAL32))
             await gcs.wait("PARAM_VALUE", pred=lambda m, n=name: m.param_id == n.decode())
