@@ -67,7 +67,9 @@ params:                          # any field of guidance.core.params.LawParams
 
 sim:                             # read by vehicle_sim (and by `guidance simulate`)
   physics_dt_s: 0.01
-  speed: 10.0                    # accelerated time factor for vehicle-sim
+  speed: 5.0                     # accelerated time factor for vehicle-sim (PX4 leaves OFFBOARD
+                                 # after 1 s of vehicle time without a setpoint: at 10x a
+                                 # 0.1 s stall of the service's loop, seen in ~1 demo in 6)
   seed: 0
   start:                         # heading: compass degrees
     uav1: {x: -0.5, y: 2.5, heading_deg: 45.0, speed_m_s: 2.5}

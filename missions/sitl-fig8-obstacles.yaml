@@ -65,7 +65,7 @@ params: {}                       # LawParams overrides, in this file's units (no
 
 sim:
   physics_dt_s: 0.05
-  speed: 10.0
+  speed: 5.0                     # see the paper missions: PX4's offboard loss at 10x
   seed: 0
   start:
     uav1: {x: -60.0, y: 300.0, heading_deg: 45.0, speed_m_s: 15.0}
