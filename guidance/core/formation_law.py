@@ -80,7 +80,7 @@ from guidance.core.light_transmission import (
     near_pairs,
     pair_lists,
 )
-from guidance.core.params import LawParams, Limits, Method, NavMode, Plant
+from guidance.core.params import EXTRA_DEFAULTS, LawParams, Limits, Method, NavMode, Plant
 from guidance.core.potential_fields import (
     S_EFF_MIN_M,
     barrier_force,
@@ -773,7 +773,7 @@ def _hold_passage(
     takes over. Returns the choice and the passage identity (kind, a, b) per aircraft.
     """
     n = chosen.shape[0]
-    ratio = float(prm.extra.get("e1_hold_ratio", 0.8))
+    ratio = float(prm.extra.get("e1_hold_ratio", EXTRA_DEFAULTS["e1_hold_ratio"]))
     if n <= _SMALL_FLEET_N and cand.aircraft.shape[0] <= 4 * SMALL_PAIR_LIMIT:
         return _hold_passage_small(cand, chosen, psi_ref, side, going_on, held, ratio)
     pick = np.full((n, 3), -1, dtype=np.intp)
@@ -1380,7 +1380,7 @@ class GuidanceLaw:
                 # a frozen aircraft on the current heading (not only toward the goal) also
                 # starts an episode: a fixed-wing flies its heading for a while before it
                 # can turn toward its slot
-                look = float(prm.extra.get("frozen_look_m", 2.5))
+                look = float(prm.extra.get("frozen_look_m", EXTRA_DEFAULTS["frozen_look_m"]))
                 ai = ci[fp.i]
                 ahead = q[ai] + look * np.column_stack((np.cos(psi[ai]), np.sin(psi[ai])))
                 near = (
@@ -1391,7 +1391,7 @@ class GuidanceLaw:
             # Hysteresis (extension): an episode lasts e1_hold_s after the look-ahead clears,
             # so a momentary clear view does not drop the latched side and flip it on the
             # next block (seen in the Monte Carlo: a side flip steered into an obstacle).
-            hold = float(prm.extra.get("e1_hold_s", 1.0))
+            hold = float(prm.extra.get("e1_hold_s", EXTRA_DEFAULTS["e1_hold_s"]))
             # f_dis None: 1 for all (no episode, no E2 escape: the usual case)
             blocked_t, episode, side, going_on, n_episode, f_dis = e1_episodes(
                 blocked, None if all_ctrl else ctrl, t, hold, mode, state, prm.f_dis
@@ -1766,7 +1766,9 @@ class GuidanceLaw:
         )
         if not cr.aircraft:  # as _hold_passage: nothing chosen, nothing held
             return _full((n, 3), -1, np.intp), False
-        ratio = float(self.params.extra.get("e1_hold_ratio", 0.8))  # as _hold_passage
+        ratio = float(
+            self.params.extra.get("e1_hold_ratio", EXTRA_DEFAULTS["e1_hold_ratio"])
+        )  # as _hold_passage
         chl, pick = _hold_rows(cr, chl, pr, sl, going_on.tolist(), held.tolist(), ratio)
         e1_pick = np.array(pick, dtype=np.intp).reshape(n, 3)
         if max(chl) < 0:

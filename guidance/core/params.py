@@ -62,6 +62,16 @@ class Limits:
                 raise ValueError(f"Limits.{name} must be finite and > 0, got {value!r}")
 
 
+# The documented tuning knobs of `LawParams.extra` that formation_law reads, with the value
+# it uses when a key is absent (frozen_r_m falls back to d_coll_u_m instead); one table, read
+# by the law and by guidance.core.scaling, which must carry the defaults to a mission's scale
+EXTRA_DEFAULTS: dict[str, float] = {
+    "frozen_look_m": 2.5,  # E1 look along a fixed-wing's heading at frozen aircraft (no E4)
+    "e1_hold_s": 1.0,  # E1 hysteresis: an episode outlives a clear look-ahead by this
+    "e1_hold_ratio": 0.8,  # E1 passage hold: kept while within this ratio of the best P
+}
+
+
 @dataclass(frozen=True, slots=True)
 class LawParams:
     """Gains and constants of the LTM-APF law (spec 1.2-1.9 and section 4)."""

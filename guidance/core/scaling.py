@@ -21,7 +21,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from guidance.core.params import LawParams
+from guidance.core.params import EXTRA_DEFAULTS, LawParams
 
 # (power of the length scale, power of the time scale) of every LawParams field
 DIMENSIONS: dict[str, tuple[int, int]] = {
@@ -83,8 +83,8 @@ DIMENSIONS: dict[str, tuple[int, int]] = {
 # 1 s hold would stay 1 s at any scale.
 EXTRA: dict[str, tuple[tuple[int, int], float | None]] = {
     "frozen_r_m": ((1, 0), None),  # default d_coll_u_m, which is scaled already
-    "frozen_look_m": ((1, 0), 2.5),
-    "e1_hold_s": ((0, 1), 1.0),
+    "frozen_look_m": ((1, 0), EXTRA_DEFAULTS["frozen_look_m"]),
+    "e1_hold_s": ((0, 1), EXTRA_DEFAULTS["e1_hold_s"]),
     "e1_hold_ratio": ((0, 0), None),  # a ratio of transmissions: the same at any scale
 }
 
