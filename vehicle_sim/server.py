@@ -376,6 +376,11 @@ class SimServer:
                 n = max_steps
             for _ in range(n):
                 self._physics_step()
+                # the autopilots' 20 Hz loop (modes, failsafes) at its own simulated times,
+                # also inside a batch of catch-up steps after a stall: checked only after the
+                # batch, a failsafe fired up to the batch's 0.2 s late
+                if self._steps_since_update * self.dt >= 0.05:
+                    self._autopilot_update()
             if n:
                 self._after_steps()
             # absolute schedule: a late tick is followed by a shorter sleep, so the streams
@@ -409,14 +414,18 @@ class SimServer:
         t = s.t
         for i, ap in enumerate(self.autopilots):
             ap.observe(s.q[i].copy(), float(s.psi[i]), float(s.v[i]), float(s.alt[i]))
-        if self._steps_since_update * self.dt >= 0.05:  # 20 Hz simulated
-            self._steps_since_update = 0
-            for ap in self.autopilots:
-                ap.update(t)
         if self._truth_log is not None and t >= self._next_truth:
             self._next_truth = t + self._truth_period
             self._write_truth()
         self._streams(t)
+
+    def _autopilot_update(self) -> None:
+        """The autopilots' 20 Hz simulated loop, on the state of this step."""
+        s = self.state
+        self._steps_since_update = 0
+        for i, ap in enumerate(self.autopilots):
+            ap.observe(s.q[i].copy(), float(s.psi[i]), float(s.v[i]), float(s.alt[i]))
+            ap.update(s.t)
 
     def _write_truth(self) -> None:
         assert self._truth_log is not None
