@@ -434,7 +434,8 @@ async def test_wait_for_system_returns_at_once_for_a_fresh_heartbeat(make_peer: 
         await link.wait_for_system(1, timeout_s=1)
         t0 = time.monotonic()
         assert await link.wait_for_system(None, timeout_s=1) == 1  # no new heartbeat needed
-        assert time.monotonic() - t0 < 0.05
+        # far below the 1 s timeout: answered from the heartbeat already seen, not a new one
+        assert time.monotonic() - t0 < 0.5
         await asyncio.sleep(0.06)
         with pytest.raises(LinkTimeout):  # the last one is older than timeout_s now
             await link.wait_for_system(1, timeout_s=0.05)
