@@ -107,6 +107,8 @@ def simulate(
     position_noise_m: float = 0.0,
     heading_noise_rad: float = 0.0,
     obs_delay_ticks: int = 0,
+    stall_rate_hz: float = 0.0,
+    stall_max_s: float = 0.0,
     progress: Callable[[float], None] | None = None,
 ) -> Trajectory:
     """Fly `scenario` in fast time, optionally with what the law sees degraded as on the wire.
@@ -118,6 +120,11 @@ def simulate(
     control ticks ago predicted to now along its arc, with the course rate of the tick before
     it (the service's dead reckoning of a sample's age, guidance/service.py _fleet_arrays):
     the law then sees the prediction's error, which is largest when a turn starts or ends.
+    stall_rate_hz / stall_max_s model a stall of the ground station's host (a loaded or
+    virtualised machine: 20-60 ms several times a second were measured on the build VM, 3x
+    that in flight time at 3x accelerated time): stalls begin at that mean rate (per flight
+    second), each lasting a uniform time up to stall_max_s, during which no control tick runs
+    and every aircraft flies its last setpoint (an autopilot holds the last one it was sent).
     The truth is what the trajectory records and the contacts are judged on. With every option
     0 the run is the plain one bit for bit; the same options and seed give the same run.
     """
@@ -127,7 +134,13 @@ def simulate(
         raise ValueError(f"heading_noise_rad must be >= 0, got {heading_noise_rad!r}")
     if not (isinstance(obs_delay_ticks, int) and obs_delay_ticks >= 0):
         raise ValueError(f"obs_delay_ticks must be an int >= 0, got {obs_delay_ticks!r}")
+    if not (np.isfinite(stall_rate_hz) and stall_rate_hz >= 0.0):
+        raise ValueError(f"stall_rate_hz must be >= 0, got {stall_rate_hz!r}")
+    if not (np.isfinite(stall_max_s) and stall_max_s >= 0.0):
+        raise ValueError(f"stall_max_s must be >= 0, got {stall_max_s!r}")
     rng = np.random.default_rng(seed)
+    # the stalls have their own stream, so adding them leaves the noise draws as they were
+    stall_rng = np.random.default_rng([seed, 1]) if stall_rate_hz > 0.0 else None
     af = airframe_limits(scenario)
     law = make_law(scenario, af)
     n = len(scenario.ids)
@@ -156,9 +169,16 @@ def simulate(
     # the last obs_delay_ticks + 2 true states (q, psi, v): the law sees the oldest but one,
     # dead-reckoned to now with the course rate from the oldest
     past: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    held_until = -1  # the last tick of the current host stall
+    out = None
     k = 0
     for k in range(ticks):
         t = k * control_dt
+        starts = stall_rng is not None and k > held_until and k > 0
+        if starts and stall_rng.random() < stall_rate_hz * control_dt:  # type: ignore[union-attr]
+            d = stall_rng.uniform(0.0, stall_max_s)  # type: ignore[union-attr]
+            held_until = k + int(d / control_dt)  # whole ticks skipped
+        held = out is not None and k <= held_until
         seen, seen_psi, seen_v = plant.q, plant.psi, plant.v
         if obs_delay_ticks:
             past.append((plant.q, plant.psi, plant.v))
@@ -174,9 +194,11 @@ def simulate(
             seen = seen + rng.normal(0.0, position_noise_m, size=seen.shape)
         if heading_noise_rad > 0.0:
             seen_psi = np.angle(np.exp(1j * (seen_psi + rng.normal(0.0, heading_noise_rad, n))))
-        law_state, out = law.tick(law_state, seen, seen_psi, seen_v, scenario.obstacles, t)
-        for ev in out.events:
-            events.append(FlightEvent(t, ev.aircraft, ev.kind, ev.detail))
+        if not held:
+            law_state, out = law.tick(law_state, seen, seen_psi, seen_v, scenario.obstacles, t)
+            for ev in out.events:
+                events.append(FlightEvent(t, ev.aircraft, ev.kind, ev.detail))
+        assert out is not None
         flying = ~out.arrived
         t_s[k] = t
         q_s[k] = plant.q

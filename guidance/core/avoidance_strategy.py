@@ -258,6 +258,9 @@ class Candidates:
     # consumers (_select_small, the law's _hold_passage_small and follow_passages) read
     # these instead of turning the arrays back into lists
     rows: CandidateRows | None = field(default=None, compare=False, repr=False)
+    # the obstacle whose edge bounds an open sector, -1 for gaps; (C,): a held open sector
+    # is the same passage only while the same obstacle bounds it (formation_law._hold_passage)
+    edge: IntArray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
 
     def as_rows(self) -> CandidateRows:
         """The rows as lists: the small path's own, else the arrays' `tolist()`."""
@@ -266,7 +269,7 @@ class Candidates:
         return CandidateRows(
             self.aircraft.tolist(), self.kind.tolist(), self.direction.tolist(),
             self.p.tolist(), self.subgoal.tolist(), self.admissible.tolist(),
-            self.bounds.tolist(), self.width.tolist(),
+            self.bounds.tolist(), self.width.tolist(), self.edge.tolist(),
         )  # fmt: skip
 
 
@@ -284,6 +287,7 @@ class CandidateRows(NamedTuple):
     admissible: list[bool]
     bounds: list[tuple[int, int]]
     width: list[float]
+    edge: list[int]
 
     def candidates(self) -> Candidates:
         """The rows as `Candidates` arrays (carrying these lists)."""
@@ -302,6 +306,7 @@ class CandidateRows(NamedTuple):
             fl[2],
             np.array(self.bounds, dtype=np.intp).reshape(c_n, 2),
             self,
+            np.array(self.edge, dtype=np.intp),
         )
 
 
@@ -436,6 +441,7 @@ def candidates(
     subgoal = np.zeros((c_n, 2))
     admissible = np.ones(c_n, dtype=bool)
     bounds = np.full((c_n, 2), -1, dtype=np.intp)
+    edge_o = np.full(c_n, -1, dtype=np.intp)
     qa = q[air]
     is_gap = kind == KIND_GAP
     if (is_gap).any():
@@ -479,7 +485,8 @@ def candidates(
         )
         direction[op] = phi
         subgoal[op] = qa[op] + ell[:, None] * np.column_stack((np.cos(phi), np.sin(phi)))
-    return Candidates(air, kind, direction, p, subgoal, admissible, width, bounds)
+        edge_o[op] = sub.o[src_pair]
+    return Candidates(air, kind, direction, p, subgoal, admissible, width, bounds, edge=edge_o)
 
 
 def select(
@@ -489,24 +496,28 @@ def select(
     psi_ref: FloatArray,
     side: IntArray,
     tie_tolerance: float,
+    gap_ahead: bool = True,
 ) -> tuple[IntArray, IntArray]:
     """Situation 3 / Alg. 2: best P_k; within tie_tolerance the smaller angle to the velocity
     wins (theta_3 vs theta_4); an exact tie goes CCW (left). Only the latched side (sign of
     the direction relative to psi_ref, 0 = not latched) is considered when it has a passage.
 
+    A gap whose sector contains psi_ref (|direction - psi_ref| <= |S_k| / 2) lies on both
+    sides: it counts as on the latched side (gap_ahead: robustness extension, see
+    `passage_side`; LawParams.e1_gap_ahead).
+
     Returns (chosen candidate row per aircraft, -1 if none; side of the choice, +1 / -1).
     """
     if cand.aircraft.shape[0] <= 4 * SMALL_PAIR_LIMIT and n <= SMALL_AIRCRAFT_LIMIT:
-        return _select_small(cand, n, heading, psi_ref, side, tie_tolerance)
+        return _select_small(cand, n, heading, psi_ref, side, tie_tolerance, gap_ahead)
     chosen = np.full(n, -1, dtype=np.intp)
     chosen_side = np.zeros(n, dtype=np.intp)
     ok = _nz(cand.admissible)
     if ok.size == 0:
         return chosen, chosen_side
     air = cand.aircraft[ok]
-    rel_ref = wrap(cand.direction[ok] - psi_ref[air])
-    cside = np.where(rel_ref >= 0.0, 1, -1)
     want = side[air]
+    cside = passage_side(cand, ok, psi_ref, want if gap_ahead else np.zeros_like(want))
     on_side = (want == 0) | (cside == want)
     has_side = np.bincount(air[on_side], minlength=n) > 0
     keep = on_side | ~has_side[air]
@@ -531,6 +542,34 @@ def select(
     return chosen, chosen_side
 
 
+def passage_side(
+    cand: Candidates, rows: IntArray, psi_ref: FloatArray, latched: IntArray
+) -> IntArray:
+    """The side (+1 CCW / -1 CW of psi_ref) of candidate rows, as E1 latches it.
+
+    Robustness extension: a gap whose sector contains the reference bearing (|direction -
+    psi_ref| <= |S_k| / 2) is on the latched side whichever it is (`latched` per row; 0:
+    none, then its sign). By the sign alone such a gap changed side with centimetres of
+    drift across the line to its midpoint, and the latch then barred the gap straight ahead
+    (S4 with host stalls: uav4, latched right, lost the gap as its midpoint came to lie 1
+    degree left of its reference, and went round the outside of o2).
+    """
+    rel = wrap(cand.direction[rows] - psi_ref[cand.aircraft[rows]])
+    sign = np.where(rel >= 0.0, 1, -1)
+    ahead = (cand.kind[rows] == KIND_GAP) & (np.abs(rel) <= 0.5 * cand.width[rows])
+    return np.where(ahead & (latched != 0), latched, sign).astype(np.intp, copy=False)
+
+
+def passage_side_row(
+    kind: int, direction: float, width: float, psi_ref: float, latched: int
+) -> int:
+    """`passage_side` of one row in plain floats (the same operations)."""
+    rel = _wrap1(direction - psi_ref)
+    if latched != 0 and kind == KIND_GAP and abs(rel) <= 0.5 * width:
+        return latched
+    return 1 if rel >= 0.0 else -1
+
+
 def _wrap1(x: float) -> float:
     """`wrap` of one float (the same operations)."""
     return math.pi - ((math.pi - x) % TWO_PI)
@@ -540,14 +579,14 @@ def _make_empty_candidates() -> Candidates:
     e_i = np.zeros(0, dtype=np.intp)
     e_f = np.zeros(0)
     out = Candidates(e_i, e_i, e_f, e_f, np.zeros((0, 2)), np.zeros(0, bool), e_f)
-    for a in (e_i, e_f, out.subgoal, out.admissible, out.bounds):
+    for a in (e_i, e_f, out.subgoal, out.admissible, out.bounds, out.edge):
         a.setflags(write=False)  # shared by every call: nobody may write into it
     return out
 
 
 # no candidate: one read-only instance for the small path (7 arrays fewer per call)
 _NO_CANDIDATES = _make_empty_candidates()
-_NO_ROWS = CandidateRows([], [], [], [], [], [], [], [])
+_NO_ROWS = CandidateRows([], [], [], [], [], [], [], [], [])
 
 
 def _candidates_small(
@@ -683,6 +722,7 @@ def candidate_rows(
     subgoal = [(0.0, 0.0)] * c_n
     admissible = [True] * c_n
     bounds = [(-1, -1)] * c_n
+    edge_o = [-1] * c_n
     expo = [0.0] * c_n  # the distance factor's exponent per row
     gaps = [r for r in range(c_n) if kind[r] == KIND_GAP]
     if gaps:
@@ -779,11 +819,12 @@ def candidate_rows(
         # the eqs 4-5 distance factor on open sectors: see `candidates`
         expo[r] = -delta * (dr_max_m - min(max(z_e, 0.0), dr_max_m))
         direction[r] = phi
+        edge_o[r] = ol[j]
         q0, q1 = ql[air[r]]
         subgoal[r] = (q0 + ell * math.cos(phi), q1 + ell * math.sin(phi))
     xi = np.exp(np.array(expo)).tolist()
     p = [w / TWO_PI * x for w, x in zip(width, xi, strict=True)]
-    return CandidateRows(air, kind, direction, p, subgoal, admissible, bounds, width)
+    return CandidateRows(air, kind, direction, p, subgoal, admissible, bounds, width, edge_o)
 
 
 def _select_small(
@@ -793,10 +834,17 @@ def _select_small(
     psi_ref: FloatArray,
     side: IntArray,
     tie_tolerance: float,
+    gap_ahead: bool = True,
 ) -> tuple[IntArray, IntArray]:
     """`select` in plain floats for few candidates (the same operations, bit for bit)."""
     chosen, chosen_side = select_rows(
-        cand.as_rows(), n, heading.tolist(), psi_ref.tolist(), side.tolist(), tie_tolerance
+        cand.as_rows(),
+        n,
+        heading.tolist(),
+        psi_ref.tolist(),
+        side.tolist(),
+        tie_tolerance,
+        gap_ahead,
     )
     return np.array(chosen, dtype=np.intp), np.array(chosen_side, dtype=np.intp)
 
@@ -808,6 +856,7 @@ def select_rows(
     pr: list[float],
     sl: list[int],
     tie_tolerance: float,
+    gap_ahead: bool = True,
 ) -> tuple[list[int], list[int]]:
     """`_select_small` on lists: (heading, psi_ref, side) as lists, the choice as lists."""
     adm = cr.admissible
@@ -820,7 +869,7 @@ def select_rows(
         has_side = [False] * n
         for r in ok:
             a = air_l[r]
-            cs = 1 if _wrap1(dl[r] - pr[a]) >= 0.0 else -1
+            cs = passage_side_row(cr.kind[r], dl[r], cr.width[r], pr[a], sl[a] if gap_ahead else 0)
             on = sl[a] == 0 or cs == sl[a]
             has_side[a] = has_side[a] or on
             rows.append((r, a, cs, on))

@@ -25,6 +25,9 @@ Where this departs from or extends the spec (each found by a failing case, see c
   for the FW plant with E4 off also when they lie on the current heading within
   `extra["frozen_look_m"]` (2.5 m);
 - an E1 episode outlives its look-ahead block by `extra["e1_hold_s"]` (1 s), keeping the side;
+- E1 counts a gap whose sector contains the reference bearing as on the latched side
+  (`e1_gap_ahead`), keeps a held gap off the latched side, and holds an open sector only
+  while the same obstacle bounds it (formation_law._hold_passage);
 - E1 keeps its latched side when the flip would need a turn whose minimum-radius circle cuts a
   limit circle (`e1_keep_side`; looks for the side in the +-pi view first);
 - E4 predictive inter-aircraft separation (guidance/core/separation.py; `sep_*` parameters):
@@ -768,9 +771,15 @@ def _hold_passage(
     heading (S6: the leader's sub-goal alternated between row 1's left gap and the open
     sector beyond obstacle 1, tick by tick, and it ended hugging that obstacle at 0.16 m).
     An episode that goes on keeps the passage it flew last tick (the same gap bounds, or the
-    open sector on the same side) while that passage is still admissible, on the latched
-    side and its P_k is at least `e1_hold_ratio` of the best's; only a clearly better one
-    takes over. Returns the choice and the passage identity (kind, a, b) per aircraft.
+    open sector on the same side bounded by the same obstacle's edge) while that passage is
+    still admissible, on the latched side and its P_k is at least `e1_hold_ratio` of the
+    best's; only a clearly better one takes over. The open sector's obstacle is part of its
+    identity: when a nearer obstacle comes into view on that side, "the open sector on the
+    right" is another passage (S4: uav4 held "right of o1", the way into the gap, as it
+    became "right of o2", round the outside). A held gap is kept off the latched side: it
+    is the passage being flown, no flip round an obstacle (S4: uav4's gap midpoint came to
+    lie 12 deg left of its reference as it closed, and the latch on the right barred it).
+    Returns the choice and the passage identity (kind, a, b) per aircraft.
     """
     n = chosen.shape[0]
     ratio = float(prm.extra.get("e1_hold_ratio", EXTRA_DEFAULTS["e1_hold_ratio"]))
@@ -781,9 +790,10 @@ def _hold_passage(
     if cand.aircraft.size == 0:
         return out, pick
     rel = wrap(cand.direction - psi_ref[cand.aircraft])
-    cside = np.where(rel >= 0.0, 1, -1)
+    cside = np.where(rel >= 0.0, 1, -1)  # (a gap's side is not tested: held off-side too)
     ident_b = np.where(cand.kind[:, None] == avs.KIND_GAP, cand.bounds, -1)
     ident_b[:, 0] = np.where(cand.kind == avs.KIND_GAP, ident_b[:, 0], cside)
+    ident_b[:, 1] = np.where(cand.kind == avs.KIND_GAP, ident_b[:, 1], cand.edge)
     for i in _nz(going_on & (chosen >= 0) & (held[:, 0] >= 0)):
         rows = _nz(
             (cand.aircraft == i)
@@ -791,7 +801,7 @@ def _hold_passage(
             & (cand.kind == held[i, 0])
             & (ident_b[:, 0] == held[i, 1])
             & (ident_b[:, 1] == held[i, 2])
-            & ((side[i] == 0) | (cside == side[i]))
+            & ((side[i] == 0) | (cside == side[i]) | (cand.kind == avs.KIND_GAP))
         )
         if rows.size and cand.p[rows[0]] >= ratio * cand.p[chosen[i]]:
             out[i] = rows[0]
@@ -987,13 +997,13 @@ def _hold_rows(
     memo: dict[int, tuple[int, tuple[int, int]]] = {}
 
     def side_ident(r: int) -> tuple[int, tuple[int, int]]:
-        """Row r's side and identity: (kind, bounds a, b) for a gap, (kind, side, -1) for an
+        """Row r's side and identity: (kind, bounds a, b) for a gap, (kind, side, edge) for an
         open sector; per row on demand (each row's values depend on that row only)."""
         got = memo.get(r)
         if got is None:
             cs = 1 if wrap_float(direction[r] - pr[air[r]]) >= 0.0 else -1
             b = cr.bounds[r]
-            got = memo[r] = (cs, (b[0], b[1]) if kind[r] == avs.KIND_GAP else (cs, -1))
+            got = memo[r] = (cs, (b[0], b[1]) if kind[r] == avs.KIND_GAP else (cs, cr.edge[r]))
         return got
 
     for i in range(len(out)):
@@ -1004,7 +1014,7 @@ def _hold_rows(
             if a != i or not adm[r] or kind[r] != k_i:
                 continue
             cs, ident = side_ident(r)
-            if ident == b_i and (sd == 0 or cs == sd):
+            if ident == b_i and (sd == 0 or cs == sd or k_i == avs.KIND_GAP):
                 if pk[r] >= ratio * pk[out[i]]:
                     out[i] = r
                 break
@@ -1678,7 +1688,9 @@ class GuidanceLaw:
             chl, csl, cr = self._choose_rows(q, psi, pairs, centre, d_lim, r_av, lists)
             return np.array(chl, dtype=np.intp), np.array(csl, dtype=np.intp), cr.candidates()
         cand = find(rows, 0.5 * math.pi)
-        chosen, chosen_side = avs.select(cand, n, psi, psi_ref, side, prm.tie_tolerance)
+        chosen, chosen_side = avs.select(
+            cand, n, psi, psi_ref, side, prm.tie_tolerance, prm.e1_gap_ahead
+        )
         # E1 extension (departure from the spec): when the latched side has no passage left in
         # the +-pi/2 field of view (its edge leaves the FOV as the aircraft flies round the
         # obstacle), look for it in the +-pi view before giving the side up; a flip to the
@@ -1695,7 +1707,7 @@ class GuidanceLaw:
         retry = retry_all if np.count_nonzero(retry_all) else None
         if retry is not None:
             back = find(retry, math.pi)
-            ch2, cs2 = avs.select(back, n, psi, psi_ref, side, prm.tie_tolerance)
+            ch2, cs2 = avs.select(back, n, psi, psi_ref, side, prm.tie_tolerance, prm.e1_gap_ahead)
             off = cand.aircraft.shape[0]
             if back.aircraft.shape[0]:  # else no row of ch2 is >= 0: nothing changes
                 cand = avs.Candidates(
@@ -1707,6 +1719,7 @@ class GuidanceLaw:
                     np.concatenate((cand.admissible, back.admissible)),
                     np.concatenate((cand.width, back.width)),
                     np.concatenate((cand.bounds, back.bounds)),
+                    edge=np.concatenate((cand.edge, back.edge)),
                 )
                 use = retry & (ch2 >= 0) & ((chosen < 0) | (cs2 == side))
                 chosen = np.where(use, ch2 + off, chosen)
@@ -1805,7 +1818,7 @@ class GuidanceLaw:
             )  # fmt: skip
 
         cr = find(rl, 0.5 * math.pi)
-        chl, csl = avs.select_rows(cr, n, hl, pr, sl, prm.tie_tolerance)
+        chl, csl = avs.select_rows(cr, n, hl, pr, sl, prm.tie_tolerance, prm.e1_gap_ahead)
         # flips and retries as in `_choose`
         flips = [
             r and s != 0 and c >= 0 and cs != s
@@ -1822,14 +1835,14 @@ class GuidanceLaw:
         if not any(retry):
             return chl, csl, cr
         back = find(retry, math.pi)
-        ch2, cs2 = avs.select_rows(back, n, hl, pr, sl, prm.tie_tolerance)
+        ch2, cs2 = avs.select_rows(back, n, hl, pr, sl, prm.tie_tolerance, prm.e1_gap_ahead)
         if not back.aircraft:  # no row of ch2 is >= 0: nothing changes
             return chl, csl, cr
         off = len(cr.aircraft)
         cr = avs.CandidateRows(
             cr.aircraft + back.aircraft, cr.kind + back.kind, cr.direction + back.direction,
             cr.p + back.p, cr.subgoal + back.subgoal, cr.admissible + back.admissible,
-            cr.bounds + back.bounds, cr.width + back.width,
+            cr.bounds + back.bounds, cr.width + back.width, cr.edge + back.edge,
         )  # fmt: skip
         for i in range(n):
             if retry[i] and ch2[i] >= 0 and (chl[i] < 0 or cs2[i] == sl[i]):

@@ -71,6 +71,15 @@ NOISE_SETTINGS: dict[str, dict[str, Any]] = {
         "heading_noise_rad": math.radians(1.0),
         "obs_delay_ticks": 1,
     },
+    # the wire plus the host's stalls as measured on the build VM (an idle sleep loop saw
+    # 1.6 stalls a second of 20-64 ms; the flight tests run at 3x: 0.5 a flight second of up
+    # to 0.2 s), during which every aircraft flies its last setpoint
+    "stalls": {
+        "position_noise_m": 0.02,
+        "heading_noise_rad": math.radians(1.0),
+        "stall_rate_hz": 0.5,
+        "stall_max_s": 0.2,
+    },
 }
 
 # (case, mission, plant, navigation) of every ltm-apf line of spec section 6

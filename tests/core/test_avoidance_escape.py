@@ -193,3 +193,59 @@ def test_running_window_sums_equal_direct_sums() -> None:
     recent = (h.pos - np.arange(w)) % (2 * w)
     assert np.allclose(h.sum_all, h.buf.sum(axis=0), atol=1e-9)
     assert np.allclose(h.sum_recent, h.buf[recent].sum(axis=0), atol=1e-9)
+
+
+def _rows(
+    kind: list[int], p: list[float], direction: list[float], width: list[float], edge: list[int]
+) -> avs.Candidates:
+    """Candidate rows of aircraft 0 (gaps bounded by obstacles 0 and 1)."""
+    k = len(p)
+    gap = np.array(kind) == avs.KIND_GAP
+    return avs.Candidates(
+        np.zeros(k, dtype=np.intp),
+        np.array(kind, dtype=np.intp),
+        np.array(direction),
+        np.array(p),
+        np.zeros((k, 2)),
+        np.ones(k, dtype=bool),
+        np.radians(width),
+        np.where(gap[:, None], np.array([[0, 1]]), -1).astype(np.intp),
+        edge=np.array(edge, dtype=np.intp),
+    )
+
+
+def test_open_sectors_name_the_obstacle_at_their_edge() -> None:
+    # S4's pair seen from the start: open left of o0, the gap, open right of o1
+    centre = np.array([[4.243, 7.071], [7.071, 4.243]])
+    d_lim = np.array([1.25, 1.25])
+    q = np.array([[2.0, 2.0]])
+    cand = avs.candidates(
+        q, np.array([math.pi / 4]), np.ones(1, bool), near_pairs(q, centre, 8.0), centre,
+        d_lim, d_lim + 0.25, math.pi / 2, 0.45, 8.0, R_MIN, 2.0, 0.5,
+    )  # fmt: skip
+    kinds = cand.kind.tolist()
+    assert sorted(kinds) == [avs.KIND_GAP, avs.KIND_OPEN, avs.KIND_OPEN]
+    by_dir = np.argsort(cand.direction)  # clockwise-most first: right of o1, gap, left of o0
+    assert cand.edge[by_dir].tolist() == [1, -1, 0]
+    assert cand.bounds[by_dir[1]].tolist() in ([0, 1], [1, 0])
+
+
+@pytest.mark.parametrize("small", [True, False], ids=["lists", "arrays"])
+def test_a_gap_around_the_reference_bearing_counts_on_the_latched_side(
+    small: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    if not small:
+        monkeypatch.setattr(avs, "SMALL_AIRCRAFT_LIMIT", -1)
+    # the gap's midpoint 1 deg left of psi_ref, its sector 20 deg wide: straight ahead
+    cand = _rows([avs.KIND_GAP, avs.KIND_OPEN], [0.02, 0.01], [0.017, -0.6], [20.0, 15.0],
+                 [-1, 1])  # fmt: skip
+    right = np.array([-1], dtype=np.intp)
+    ch, side = avs.select(cand, 1, np.zeros(1), np.zeros(1), right, 0.02)
+    assert ch[0] == 0 and side[0] == -1  # by the sign alone only the open sector qualified
+    # a gap clear of the reference (its sector all on the left) stays off the right side
+    off = _rows([avs.KIND_GAP, avs.KIND_OPEN], [0.02, 0.01], [0.3, -0.6], [20.0, 15.0], [-1, 1])
+    ch, side = avs.select(off, 1, np.zeros(1), np.zeros(1), right, 0.02)
+    assert ch[0] == 1 and side[0] == -1
+    # unlatched, the sign decides the side reported
+    ch, side = avs.select(cand, 1, np.zeros(1), np.zeros(1), np.zeros(1, np.intp), 0.02)
+    assert ch[0] == 0 and side[0] == 1

@@ -25,7 +25,9 @@ from guidance.core import formation_law as fl
 from guidance.core import light_transmission as lt
 from vehicle_sim.world import AirframeLimits, ObstacleField, PlantState, contacts, fw_step, fw_steps
 
-CAND_FIELDS = ("aircraft", "kind", "direction", "p", "subgoal", "admissible", "width", "bounds")
+CAND_FIELDS = (
+    "aircraft", "kind", "direction", "p", "subgoal", "admissible", "width", "bounds", "edge",
+)  # fmt: skip
 LTM_FIELDS = ("p", "free_angle", "delta_r", "n_detected", "collided")
 SECTOR_FIELDS = ("angle", "a", "b", "start", "n_detected")
 
@@ -84,7 +86,7 @@ def _assert_rows_are_the_arrays(cand: avs.Candidates, trial: int) -> None:
     if cand.rows is None:  # no interval in the FOV: the shared empty instance, read-only
         assert cand is avs._NO_CANDIDATES and not cand.subgoal.flags.writeable
         return
-    for f in ("aircraft", "kind", "direction", "p", "subgoal", "admissible", "bounds"):
+    for f in ("aircraft", "kind", "direction", "p", "subgoal", "admissible", "bounds", "edge"):
         rows = [list(x) if isinstance(x, tuple) else x for x in getattr(cand.rows, f)]
         assert rows == getattr(cand, f).tolist(), (trial, f)
         assert [type(x) for x in rows] == [type(x) for x in getattr(cand, f).tolist()]
@@ -183,11 +185,11 @@ def test_fast_paths_equal_vectorised_along_the_s1_mission(monkeypatch: pytest.Mo
         calls["cand"] += 1
         return got
 
-    def select_rows(cr, n, hl, pr, sl, tie):
-        got = fast_select_rows(cr, n, hl, pr, sl, tie)
+    def select_rows(cr, n, hl, pr, sl, tie, gap_ahead=True):
+        got = fast_select_rows(cr, n, hl, pr, sl, tie, gap_ahead)
         ref = vec(
             fast_select, cr.candidates(), n, np.array(hl), np.array(pr),
-            np.array(sl, dtype=np.intp), tie,
+            np.array(sl, dtype=np.intp), tie, gap_ahead,
         )  # fmt: skip
         assert ref[0].tolist() == got[0] and ref[1].tolist() == got[1]
         calls["select"] += 1

@@ -299,3 +299,60 @@ def test_slot_within_r_goal_of_the_full_turn_is_turned_into() -> None:
     state = law.initial_state(q, 0.0)
     state, out = law.tick(state, q, psi, np.ones(5), Obstacles.none(), 0.0)
     assert out.setpoint.heading_rad[0] > psi[0] + 0.05  # turning left, toward the slot
+
+
+def _hold(cand, chosen: int, side: int, held: list[int]) -> tuple[int, list[int]]:
+    from guidance.core.formation_law import _hold_passage
+    from guidance.core.params import LawParams
+
+    out, pick = _hold_passage(
+        cand, np.array([chosen], dtype=np.intp), np.zeros(1), np.array([side], dtype=np.intp),
+        np.ones(1, dtype=bool), np.array([held], dtype=np.intp), LawParams(),
+    )  # fmt: skip
+    return int(out[0]), pick[0].tolist()
+
+
+@pytest.mark.parametrize("small", [True, False], ids=["lists", "arrays"])
+def test_a_held_open_sector_is_the_same_passage_only_with_the_same_obstacle_at_its_edge(
+    small: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from guidance.core import avoidance_strategy as avs
+    from guidance.core import formation_law as fl
+
+    if not small:
+        monkeypatch.setattr(fl, "_SMALL_FLEET_N", -1)
+
+    def rows(edge_right: int) -> avs.Candidates:
+        # row 0: open on the right (bounded by edge_right), row 1: open on the left, better
+        return avs.Candidates(
+            np.zeros(2, dtype=np.intp), np.full(2, avs.KIND_OPEN, dtype=np.intp),
+            np.array([-0.5, 0.5]), np.array([0.09, 0.10]), np.zeros((2, 2)),
+            np.ones(2, dtype=bool), np.radians([30.0, 30.0]), np.full((2, 2), -1, np.intp),
+            edge=np.array([edge_right, 0], dtype=np.intp),
+        )  # fmt: skip
+
+    held = [avs.KIND_OPEN, -1, 0]  # last tick: the open sector right of obstacle 0
+    assert _hold(rows(0), 1, 0, held) == (0, [avs.KIND_OPEN, -1, 0])  # kept (within 0.8)
+    # a nearer obstacle (1) now bounds the right side: another passage, the choice stands
+    assert _hold(rows(1), 1, 0, held) == (1, [avs.KIND_OPEN, 1, 0])
+
+
+@pytest.mark.parametrize("small", [True, False], ids=["lists", "arrays"])
+def test_a_held_gap_is_kept_when_it_drifts_off_the_latched_side(
+    small: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from guidance.core import avoidance_strategy as avs
+    from guidance.core import formation_law as fl
+
+    if not small:
+        monkeypatch.setattr(fl, "_SMALL_FLEET_N", -1)
+
+    # the gap (0, 1) now 30 deg left of the reference, the latch on the right: it is the
+    # passage the aircraft flies (no flip round an obstacle), so it is held
+    cand = avs.Candidates(
+        np.zeros(2, dtype=np.intp), np.array([avs.KIND_GAP, avs.KIND_OPEN], dtype=np.intp),
+        np.array([0.52, -0.8]), np.array([0.015, 0.004]), np.zeros((2, 2)),
+        np.ones(2, dtype=bool), np.radians([20.0, 5.0]), np.array([[0, 1], [-1, -1]]),
+        edge=np.array([-1, 1], dtype=np.intp),
+    )  # fmt: skip
+    assert _hold(cand, 1, -1, [avs.KIND_GAP, 0, 1]) == (0, [avs.KIND_GAP, 0, 1])

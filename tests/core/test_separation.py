@@ -210,8 +210,10 @@ def field_clearance(keep_side: bool, hold: bool = False) -> float:
     obstacles = Obstacles(np.array(FIELD_109[0]), np.array(FIELD_109[1]))
     # the passage hysteresis (formation_law._hold_passage) also avoids this flip: off here
     # (a ratio no passage can meet) unless asked, so the side rule is tested by itself
+    # (a ratio no passage can meet) unless asked, and so does counting the gap straight ahead
+    # on the latched side (e1_gap_ahead), so the side rule is tested by itself
     extra = {} if hold else {"e1_hold_ratio": math.inf}
-    prm = replace(base.params, e1_keep_side=keep_side, extra=extra)
+    prm = replace(base.params, e1_keep_side=keep_side, e1_gap_ahead=hold, extra=extra)
     sc = replace(base, obstacles=obstacles, params=prm)
     m = compute_metrics(sc, simulate(sc))
     assert m["reached"]
