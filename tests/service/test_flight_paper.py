@@ -67,18 +67,18 @@ CASES = {
     "S6": ("paper-fig13-multi-obstacle.yaml", {"arrive_by": 15.0, "c_min": M_S, "s_min": D_COLL}),
 }
 
-# Known defect (issue 4, open): four cases pass in most runs but not all (measured after the
-# robustness work of 2026-12-12, 15-25 runs each). They still fly and assert everything on
-# every run (the report shows XFAIL / XPASS); they do not gate the build.
-# - S6-px4, 1-3 runs in 10: a neighbour's E4 push sends uav1/uav2 toward row 2's obstacle
-#   while it must turn the other way; clearance 0.04-0.25 m against 0.25 m (offline with
-#   2 cm + 1 deg observation noise S6 meets its acceptance in 11 of 16 seeds).
-# - S4-px4, 1-4 runs in 10: e_F(8 s) 1.0-2.8 m against 0.5 m, a follower re-forming late
-#   behind the gap or taking the other side of an obstacle.
-# - S4-ardupilot, 1-4 runs in 10 (1 in 15 in an earlier series): e_F(8 s) up to 7.8 m, a
-#   follower taking the other side of an obstacle.
-# - S1-px4, 1 run in 15 since PX4's setpoint direction is given in its own frame (25 of 25
-#   before): uav4's clearance 0.13 m against 0.25 m once, in a full-suite run.
+# Known defect (issue 4, open): four cases pass in most runs but not all. They still fly and
+# assert everything on every run (the report shows XFAIL / XPASS); they do not gate the build.
+# The cause measured on the build VM: host stalls of 20-64 ms (an idle sleep loop sees ~1.6 a
+# second), 3x that in flight time here, during which every aircraft flies its last setpoint;
+# guidance.simulate's stall model reproduces the failures offline (bench_robustness, "stalls").
+# Rates measured 2026-12-12 after the E1 passage fixes of that day (runs of this module's cases):
+# - S6-px4, 2 runs in 10: a neighbour's E4 push sends a follower toward row 2's obstacle
+#   (clearance 0.09-0.23 m against 0.25 m; once an aircraft-aircraft contact).
+# - S4-px4, 2 runs in 10: uav4 reaches the gap too far right and loops back to it,
+#   e_F(8 s) 4.0-4.6 m against 0.5 m (offline with stalls 14 of 16 seeds pass).
+# - S4-ardupilot, 0 runs in 14 since (3 in 6 before): kept marked until a longer series.
+# - S1-px4, 1 run in 15 (before): uav4's clearance 0.13 m against 0.25 m once.
 FLAKY_ONLINE = pytest.mark.xfail(
     strict=False,
     reason="issue 4: S1-px4, S4, S6-px4 not yet robust over MAVLink (see UNSTABLE's comment)",
