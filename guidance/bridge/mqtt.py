@@ -9,7 +9,13 @@ attempt (no paho state carried over a broken connection) and a doubling back-off
 
 Delivery:
 - state: the latest snapshot only, at `state_rate_hz` (wall clock), QoS 0; superseded
-  snapshots are counted, never queued.
+  snapshots are counted, never queued. A state is published from the `on_state` that finds
+  it due (from half a period early), so its encoding runs right after the service's tick
+  returns, when the loop has the most time before the next one (a publication on a timer of
+  its own would fall at any phase of the tick period, and run when a tick falls due). It is
+  encoded in slices of `_STATE_SLICE` aircraft, one loop callback each, so a tick that falls
+  due meanwhile waits for one slice (about 30 us), not for the whole fleet. Only when no
+  snapshot comes within a period after the due time does a timer publish the pending one.
 - events, acks, metrics: one FIFO outbox, QoS 1, removed only once the broker has
   acknowledged them (PUBACK), so what is raised while the broker is away goes out after
   reconnection, in order. At least once: after a broken connection the unacknowledged
@@ -27,8 +33,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import contextvars
 import dataclasses
 import logging
+import math
 import ssl
 import time
 from collections import OrderedDict, deque
@@ -51,6 +59,12 @@ log = logging.getLogger("guidance.bridge")
 _AUTH_CODES = {4, 5, 0x86, 0x87}
 _PUBLISH_WINDOW = 16  # QoS 1 publishes in flight at once (issued in order on one socket)
 _SEEN_IDS = 1024  # command ids remembered to refuse duplicates
+_STATE_SLICE = 25  # aircraft per loop callback when encoding a state (~30 us; 100: ~120 us)
+
+# True in the bridge's tasks and in the loop callbacks they register (aiomqtt's socket
+# readers and writers): lets a profiler attribute loop time to the bridge (bench_mqtt.py
+# times each of them to show what the bridge can add to a tick's latency).
+ON_BRIDGE: contextvars.ContextVar[bool] = contextvars.ContextVar("ON_BRIDGE", default=False)
 
 
 @dataclass(slots=True)
@@ -110,7 +124,9 @@ class MqttBridge:
         self._stats = BridgeStats()
         self._snapshot: FleetSnapshot | None = None
         self._snapshot_new = False
+        self._snapshot_on_time = False  # the pending snapshot arrived when a state was due
         self._want_state = False
+        self._state_due = -math.inf  # time.monotonic() from which a new snapshot goes out
         self._outbox: deque[_Item] = deque()
         self._seq = 0
         self._drop_count = 0
@@ -131,12 +147,16 @@ class MqttBridge:
     # ------------------------------------------------------------------ observer API
 
     def on_state(self, snapshot: FleetSnapshot) -> None:
-        """Keep the latest snapshot; the publisher sends it when the rate allows."""
-        if self._snapshot_new:
+        """Keep the latest snapshot; wake the publisher if a state is due (see the module)."""
+        pending = self._snapshot_new
+        if pending:
             self._stats.states_superseded += 1
         self._snapshot = snapshot
         self._snapshot_new = True
-        if self._want_state:
+        self._snapshot_on_time = time.monotonic() >= self._state_due
+        # wake the publisher (it runs once the caller, the tick, has returned) to publish a
+        # due state, or to arm its timer for the first early one
+        if self._want_state and (self._snapshot_on_time or not pending):
             self._want_state = False
             self._wake.set()
 
@@ -181,7 +201,9 @@ class MqttBridge:
             raise RuntimeError("MqttBridge.start() called twice")
         self._require_broker = require_broker
         first: asyncio.Future[None] = asyncio.get_running_loop().create_future()
-        self._runner = asyncio.create_task(self._run(first), name="mqtt-bridge")
+        ctx = contextvars.copy_context()
+        ctx.run(ON_BRIDGE.set, True)  # inherited by every task and callback the bridge makes
+        self._runner = asyncio.create_task(self._run(first), name="mqtt-bridge", context=ctx)
         try:
             await asyncio.shield(first)
         except BaseException:
@@ -334,26 +356,27 @@ class MqttBridge:
 
     async def _publish(self, client: aiomqtt.Client) -> None:
         """Send the outbox in order, then the state when due; return when stopping."""
-        loop = asyncio.get_running_loop()
         period = 1.0 / self.config.state_rate_hz
-        next_state = loop.time()
         while True:
             while self._outbox or self._drop_count:
                 await self._send_reliable(client)
             if self._stopping:
                 return
-            now = loop.time()
-            if self._snapshot_new and now >= next_state:
+            now = time.monotonic()
+            # _state_due is half a period before the nominal time: a snapshot of a tick
+            # slightly early still goes out, rather than waiting a whole tick period
+            late = now >= self._state_due + period  # no snapshot came in a whole period
+            if self._snapshot_new and (self._snapshot_on_time or late):
                 await self._send_state(client)
                 # keep the cadence, but never burst to catch up after a stall
-                next_state = max(next_state + period, now)
+                self._state_due = max(self._state_due + period, now + 0.5 * period)
+                self._snapshot_on_time = False  # one that came during the send came early
                 continue
             self._wake.clear()
+            self._want_state = True  # on_state wakes us with a snapshot that is due
             timeout: float | None = None
-            if self._snapshot_new:
-                timeout = next_state - now
-            else:
-                self._want_state = True  # on_state wakes us when a snapshot arrives
+            if self._snapshot_new:  # one that came early: published late if no other comes
+                timeout = self._state_due + period - now
             # asyncio.timeout, not wait_for: Python 3.11's wait_for swallows a cancellation
             # that comes in the loop iteration in which the event was set (on_state sets it
             # at every tick), and a writer that ran on after its cancel hung the bridge
@@ -367,7 +390,14 @@ class MqttBridge:
         if snap is None:
             return
         try:
-            payload = schema.encode_state(snap, time.time())
+            slices = []
+            fleet = snap.aircraft
+            for i in range(0, len(fleet), _STATE_SLICE):
+                if i:
+                    await asyncio.sleep(0)  # a tick due now runs before the next slice
+                slices.append(schema.encode_aircraft(fleet[i : i + _STATE_SLICE]))
+            # snapshots are immutable: the slices are of one snapshot even if a tick ran
+            payload = schema.encode_state_from(snap, time.time(), b",".join(slices))
         except (TypeError, ValueError) as exc:
             self._stats.encode_errors += 1
             self._stats.last_error = f"state not encodable: {exc}"

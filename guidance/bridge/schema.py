@@ -1,10 +1,11 @@
 """The MQTT payloads, as versioned pydantic models, and their fast encoders.
 
 Every message is one JSON object with `schema_version` and `type`. Outgoing payloads are
-encoded by hand-written dict builders (a tick's state for 100 aircraft must cost tens of
-microseconds, not a pydantic validation per aircraft); the tests hold every encoder to its
-model (`extra="forbid"`, all fields required). Incoming commands are validated by the models.
-`python -m guidance.bridge` prints the JSON Schema (kept in docs/mqtt-schema.json).
+encoded by hand-written dict builders and pydantic-core's serializer (a state for 100
+aircraft costs about 0.12 ms, not a pydantic validation per aircraft); the tests hold every
+encoder to its model (`extra="forbid"`, all fields required). Incoming commands are
+validated by the models. `python -m guidance.bridge` prints the JSON Schema (kept in
+docs/mqtt-schema.json).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from __future__ import annotations
 import json
 import math
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from enum import StrEnum
 from typing import Annotated, Any, Literal
 
@@ -296,39 +297,49 @@ def _num(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def _compass_deg(heading_rad: float) -> float | None:
-    if not math.isfinite(heading_rad):
-        return None
-    return (90.0 - math.degrees(heading_rad)) % 360.0
+# value of each phase, looked up: `Phase.x.value` is a descriptor call, and an enum member
+# left to the serializer takes its slow path (about 40 us more per 100 aircraft)
+_PHASE_VALUE = {p: p.value for p in Phase}
 
 
 def _aircraft(a: AircraftStatus) -> dict[str, Any]:
+    # NaN and inf are left to _dumps (inf_nan_mode="null"): one Python call per field fewer
+    h = a.heading_rad
     return {
         "id": a.id,
         "system_id": a.system_id,
-        "phase": a.phase.value,
-        "lat_deg": _num(a.lat_deg),
-        "lon_deg": _num(a.lon_deg),
-        "alt_m": _num(a.alt_m),
-        "x_m": _num(a.x_m),
-        "y_m": _num(a.y_m),
-        "heading_rad": _num(a.heading_rad),
-        "heading_deg": _compass_deg(a.heading_rad),
-        "speed_m_s": _num(a.speed_m_s),
+        "phase": _PHASE_VALUE[a.phase],
+        "lat_deg": a.lat_deg,
+        "lon_deg": a.lon_deg,
+        "alt_m": a.alt_m,
+        "x_m": a.x_m,
+        "y_m": a.y_m,
+        "heading_rad": h,
+        "heading_deg": (90.0 - math.degrees(h)) % 360.0,  # compass; NaN if h is not finite
+        "speed_m_s": a.speed_m_s,
         "link_ok": a.link_ok,
-        "last_seen_s": _num(a.last_seen_s),
-        "distance_to_target_m": _num(a.distance_to_target_m),
+        "last_seen_s": a.last_seen_s,
+        "distance_to_target_m": a.distance_to_target_m,
     }
 
 
-def _dumps(obj: dict[str, Any]) -> bytes:
+def _dumps(obj: dict[str, Any] | list[Any]) -> bytes:
     # pydantic-core's serializer: 5x json.dumps for a 100-aircraft state (100 us against 580)
     return to_json(obj, inf_nan_mode="null")
 
 
-def encode_state(snapshot: FleetSnapshot, wall_time_s: float) -> bytes:
-    """StateMessage for one snapshot."""
-    return _dumps(
+def encode_aircraft(aircraft: Sequence[AircraftStatus]) -> bytes:
+    """AircraftState objects, comma-separated: a slice of a StateMessage's `aircraft` array.
+
+    The bridge encodes a large fleet in slices, one per loop callback (see
+    `MqttBridge._send_state`); `encode_state_from` joins them.
+    """
+    return _dumps([_aircraft(a) for a in aircraft])[1:-1]
+
+
+def encode_state_from(snapshot: FleetSnapshot, wall_time_s: float, aircraft_json: bytes) -> bytes:
+    """StateMessage for one snapshot whose aircraft `encode_aircraft` has encoded."""
+    head = _dumps(
         {
             "schema_version": SCHEMA_VERSION,
             "type": "state",
@@ -336,9 +347,14 @@ def encode_state(snapshot: FleetSnapshot, wall_time_s: float) -> bytes:
             "tick": snapshot.tick,
             "wall_time_s": wall_time_s,
             "formation_error_m": _num(snapshot.formation_error_m),
-            "aircraft": [_aircraft(a) for a in snapshot.aircraft],
         }
     )
+    return b"".join((head[:-1], b',"aircraft":[', aircraft_json, b"]}"))
+
+
+def encode_state(snapshot: FleetSnapshot, wall_time_s: float) -> bytes:
+    """StateMessage for one snapshot."""
+    return encode_state_from(snapshot, wall_time_s, encode_aircraft(snapshot.aircraft))
 
 
 def encode_event(event: ServiceEvent, seq: int) -> bytes:

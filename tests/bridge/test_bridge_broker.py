@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from guidance.bridge import BrokerAuthError, BrokerUnavailable, MqttBridge, MqttConfig
+from guidance.bridge import BrokerAuthError, BrokerUnavailable, MqttBridge, MqttConfig, schema
 from guidance.bridge.schema import (
     AckMessage,
     EventMessage,
@@ -430,3 +430,72 @@ async def test_stop_while_away_makes_a_last_attempt_to_deliver(
         await sub.wait_for(lambda: len(sub.on("events")) >= 3, 5.0)
     assert [b["seq"] for b in sub.on("events")] == [1, 2, 3]
     assert bridge.stats().connects == 2
+
+
+async def _publisher_waiting(bridge: MqttBridge) -> None:
+    # the publisher is parked on its event, waiting for a snapshot (private, but what makes
+    # the order below deterministic: the writer task starts after start() has returned)
+    while not bridge._want_state:
+        await asyncio.sleep(0.01)
+
+
+async def test_a_due_state_is_encoded_after_the_tick_in_slices(
+    broker, prefix, make_config, subscriber, monkeypatch
+) -> None:
+    """A state falls due in on_state (inside the service's tick); its encoding starts once
+    the tick has returned, and a callback that became ready meanwhile (a tick falling due)
+    runs between its slices."""
+    from tests.bridge.conftest import Producer
+
+    order: list[str] = []
+    encode = schema.encode_aircraft
+
+    def spy(aircraft):  # type: ignore[no-untyped-def]
+        order.append(f"slice of {len(aircraft)}")
+        return encode(aircraft)
+
+    monkeypatch.setattr(schema, "encode_aircraft", spy)
+    snap = Producer(60).snapshot()
+    loop = asyncio.get_running_loop()
+    cfg = make_config(broker, prefix, state_rate_hz=5.0)
+    async with subscriber(broker, [f"{prefix}/state"]) as sub, MqttBridge(cfg) as bridge:
+        await _publisher_waiting(bridge)
+        order.append("tick start")
+        bridge.on_state(snap)
+        loop.call_soon(order.append, "next callback")
+        order.append("tick end")
+        await sub.wait_for(lambda: len(sub.on("state")) == 1)
+    assert order == [
+        "tick start",
+        "tick end",
+        "slice of 25",
+        "next callback",
+        "slice of 25",
+        "slice of 10",
+    ]
+    msg = StateMessage.model_validate(sub.on("state")[0])
+    assert msg.tick == snap.tick
+    assert [a.id for a in msg.aircraft] == [a.id for a in snap.aircraft]
+
+
+async def test_an_early_snapshot_goes_out_when_no_later_one_comes(
+    broker, prefix, make_config, subscriber, producer
+) -> None:
+    """States go out from on_state when due; a snapshot that came before its due time and
+    was not superseded is published by the bridge's timer (the service stopped ticking)."""
+    cfg = make_config(broker, prefix, state_rate_hz=10.0)
+    async with subscriber(broker, [f"{prefix}/state"]) as sub, MqttBridge(cfg) as bridge:
+        await _publisher_waiting(bridge)
+        first = producer.snapshot()
+        bridge.on_state(first)  # due at once
+        await sub.wait_for(lambda: len(sub.on("state")) == 1)
+        last = producer.snapshot()
+        bridge.on_state(last)  # early: the next state is due 50 ms after the first
+        await sub.wait_for(lambda: len(sub.on("state")) == 2)
+        stats = bridge.stats()
+    a, b = (StateMessage.model_validate(m) for m in sub.on("state"))
+    assert (a.tick, b.tick) == (first.tick, last.tick)
+    # held for a period after its due time (in case a tick brought a fresher one); timers
+    # never fire early, so this bound cannot be broken by a slow machine
+    assert b.wall_time_s - a.wall_time_s >= 0.14
+    assert (stats.states_published, stats.states_superseded) == (2, 0)

@@ -77,6 +77,35 @@ def test_state_encoder_matches_the_model_and_converts_headings() -> None:
     }
 
 
+def test_state_encoded_in_slices_is_the_state_encoded_whole() -> None:
+    """The bridge encodes a fleet in slices (encode_aircraft) joined by encode_state_from."""
+    fleet = tuple(
+        _status(
+            id=f"u{k}",
+            system_id=k,
+            heading_rad=[0.0, math.inf, -math.inf, math.nan][k % 4],
+            speed_m_s=math.inf if k == 7 else 15.0,
+            phase=list(Phase)[k % len(Phase)],
+        )
+        for k in range(1, 61)
+    )
+    for n in (0, 1, 25, 60):
+        snap = FleetSnapshot(1.5, 30, fleet[:n], math.nan)
+        whole = schema.encode_state(snap, 1.7e9)
+        part = fleet[:n]
+        sliced = b",".join(schema.encode_aircraft(part[i : i + 25]) for i in range(0, n, 25))
+        assert schema.encode_state_from(snap, 1.7e9, sliced) == whole
+        msg = StateMessage.model_validate_json(whole)
+        assert [a.id for a in msg.aircraft] == [a.id for a in fleet[:n]]
+        assert msg.formation_error_m is None
+        for a, src in zip(msg.aircraft, fleet, strict=False):
+            assert a.phase is src.phase
+            # a heading that is not finite is unknown on the wire, in both units
+            finite = math.isfinite(src.heading_rad)
+            assert (a.heading_rad is None, a.heading_deg is None) == (not finite, not finite)
+            assert a.speed_m_s == (None if src.speed_m_s == math.inf else 15.0)
+
+
 def test_event_ack_status_metrics_encoders_match_their_models() -> None:
     ev = ServiceEvent(3.5, EventKind.NEAR_MISS, "u2", "0.2 m from obstacle o1")
     e = EventMessage.model_validate_json(schema.encode_event(ev, 7))
