@@ -779,6 +779,10 @@ def _hold_passage(
     became "right of o2", round the outside). A held gap is kept off the latched side: it
     is the passage being flown, no flip round an obstacle (S4: uav4's gap midpoint came to
     lie 12 deg left of its reference as it closed, and the latch on the right barred it).
+    Nor is a held gap given up, whatever the ratio, for an open sector beyond one of its own
+    walls: that is a turn back across the wall's face (S4 with stalls: uav4 left the gap 1 m
+    short of it for the far side of o1 as the gap narrowed in its view; Monte Carlo seed 1:
+    the one contact of 200 fields gone).
     Returns the choice and the passage identity (kind, a, b) per aircraft.
     """
     n = chosen.shape[0]
@@ -794,6 +798,7 @@ def _hold_passage(
     ident_b = np.where(cand.kind[:, None] == avs.KIND_GAP, cand.bounds, -1)
     ident_b[:, 0] = np.where(cand.kind == avs.KIND_GAP, ident_b[:, 0], cside)
     ident_b[:, 1] = np.where(cand.kind == avs.KIND_GAP, ident_b[:, 1], cand.edge)
+    walls = math.isfinite(ratio)  # an infinite ratio switches the hold off, this rule too
     for i in _nz(going_on & (chosen >= 0) & (held[:, 0] >= 0)):
         rows = _nz(
             (cand.aircraft == i)
@@ -803,7 +808,14 @@ def _hold_passage(
             & (ident_b[:, 1] == held[i, 2])
             & ((side[i] == 0) | (cside == side[i]) | (cand.kind == avs.KIND_GAP))
         )
-        if rows.size and cand.p[rows[0]] >= ratio * cand.p[chosen[i]]:
+        if rows.size and (
+            cand.p[rows[0]] >= ratio * cand.p[chosen[i]]
+            or (
+                walls
+                and held[i, 0] == avs.KIND_GAP
+                and cand.edge[chosen[i]] in (held[i, 1], held[i, 2])
+            )
+        ):
             out[i] = rows[0]
     has = _nz(out >= 0)
     pick[has, 0] = cand.kind[out[has]]
@@ -1006,6 +1018,7 @@ def _hold_rows(
             got = memo[r] = (cs, (b[0], b[1]) if kind[r] == avs.KIND_GAP else (cs, cr.edge[r]))
         return got
 
+    walls = math.isfinite(ratio)  # as _hold_passage
     for i in range(len(out)):
         if not (going[i] and out[i] >= 0 and hl[i][0] >= 0):
             continue
@@ -1015,7 +1028,9 @@ def _hold_rows(
                 continue
             cs, ident = side_ident(r)
             if ident == b_i and (sd == 0 or cs == sd or k_i == avs.KIND_GAP):
-                if pk[r] >= ratio * pk[out[i]]:
+                if pk[r] >= ratio * pk[out[i]] or (
+                    walls and k_i == avs.KIND_GAP and cr.edge[out[i]] in b_i
+                ):
                     out[i] = r
                 break
     pick = [(kind[o], *side_ident(o)[1]) if o >= 0 else (-1, -1, -1) for o in out]

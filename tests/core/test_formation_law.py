@@ -356,3 +356,31 @@ def test_a_held_gap_is_kept_when_it_drifts_off_the_latched_side(
         edge=np.array([-1, 1], dtype=np.intp),
     )  # fmt: skip
     assert _hold(cand, 1, -1, [avs.KIND_GAP, 0, 1]) == (0, [avs.KIND_GAP, 0, 1])
+
+
+@pytest.mark.parametrize("small", [True, False], ids=["lists", "arrays"])
+def test_a_held_gap_is_not_given_up_to_fly_round_one_of_its_own_walls(
+    small: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from guidance.core import avoidance_strategy as avs
+    from guidance.core import formation_law as fl
+
+    if not small:
+        monkeypatch.setattr(fl, "_SMALL_FLEET_N", -1)
+
+    def rows(edge: int) -> avs.Candidates:
+        # row 0: the gap (0, 1), row 1: an open sector beyond obstacle `edge`, far better
+        return avs.Candidates(
+            np.zeros(2, dtype=np.intp), np.array([avs.KIND_GAP, avs.KIND_OPEN], dtype=np.intp),
+            np.array([0.1, 1.2]), np.array([0.0114, 0.0187]), np.zeros((2, 2)),
+            np.ones(2, dtype=bool), np.radians([16.0, 13.0]), np.array([[0, 1], [-1, -1]]),
+            edge=np.array([-1, edge], dtype=np.intp),
+        )  # fmt: skip
+
+    held = [avs.KIND_GAP, 0, 1]
+    # 0.0114 < 0.8 x 0.0187: by the ratio alone the gap would go; beyond its own wall (0 or 1)
+    # the open sector is a turn back across that wall's face, so the gap is kept
+    assert _hold(rows(0), 1, -1, held) == (0, held)
+    assert _hold(rows(1), 1, -1, held) == (0, held)
+    # beyond another obstacle, the clearly better passage takes over
+    assert _hold(rows(2), 1, -1, held)[0] == 1
