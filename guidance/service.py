@@ -360,6 +360,7 @@ class FormationService:
         self._fleet_last: tuple[float, float, float] | None = None  # (wall, fleet t, scale)
         self.t_s = 0.0
         self.tick_no = 0
+        self._wire_t: float | None = None  # when the last tick's last setpoint went out
         self._stop = asyncio.Event()
         self._stop_reason = "stopped"
         self._paused = False
@@ -828,7 +829,8 @@ class FormationService:
                     next_vehicle_t += behind * period
             self._drain_commands()
             end = self._tick(wake)
-            self.stats.add(lateness, time.monotonic() - wake)
+            wire_t = self._wire_t
+            self.stats.add(lateness, (wire_t if wire_t is not None else time.monotonic()) - wake)
             if end is not None and ended is None:
                 # keep recording a moment after the last arrival: telemetry lags the truth
                 ended, end_t = end, self.t_s + self.config.record_after_s
@@ -1044,6 +1046,7 @@ class FormationService:
 
     def _tick(self, wall: float) -> str | None:
         self.tick_no += 1
+        self._wire_t = None
         self._update_links(wall)
         self._check_modes()
         alt = self.scenario.altitude_m
@@ -1096,6 +1099,10 @@ class FormationService:
                     )
                 except (LinkError, VehicleStateError, ValueError) as exc:
                     log.warning("%s: setpoint not sent: %s", s.cfg.id, exc)
+            # tick-to-wire ends here: the records and the observers' snapshot come after the
+            # setpoints and are not part of it (they were, by a few hundred us at 100 aircraft
+            # with an MQTT observer, charged to the bridge in bench_mqtt)
+            self._wire_t = time.monotonic()
             self._absorb_events(out)
             for k in np.flatnonzero(arrived & ~self._arrived):
                 s = self.slots[int(k)]

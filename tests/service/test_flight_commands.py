@@ -159,3 +159,27 @@ async def test_pause_with_an_aircraft_station_keeping_loiters_it_too_and_resume_
     assert set(flight.result.phases.values()) == {Phase.HANDED_BACK}
     assert flight.service.formation.leader == flight.service.scenario.formation.leader
     assert flight.metrics is not None and flight.metrics["collisions"] == 0
+
+
+class SlowObserver(Recorder):
+    """An observer whose on_state takes 5 ms (a careless one: the protocol asks for none)."""
+
+    def on_state(self, snapshot: FleetSnapshot) -> None:
+        import time
+
+        time.sleep(0.005)
+        super().on_state(snapshot)
+
+
+async def test_tick_to_wire_ends_at_the_last_setpoint_not_after_the_observers(fly: Any) -> None:
+    slow = SlowObserver()
+
+    async def during(service: Any, sim: Any) -> None:
+        service.observers.append(slow)
+
+    flight = await fly("paper-fig7-formation.yaml", "px4", during=during, max_duration_s=3.0)
+    st = flight.result.stats
+    assert slow.snapshots > 20 and st.ticks > 20
+    wire = sorted(st.tick_to_wire_s)
+    # the setpoints of 5 aircraft go out in about 1-2 ms; the observer's 5 ms comes after
+    assert wire[len(wire) // 2] < 0.004, wire[len(wire) // 2]
