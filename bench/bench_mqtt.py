@@ -535,8 +535,9 @@ def report(rows1: list[dict[str, Any]], rows2: list[dict[str, Any]], argv: list[
             "### The service's control loop: `fly` fig8 (5 aircraft, 20 Hz of vehicle time at "
             "speed 5 = 100 Hz wall) against the in-process vehicle_sim",
             "",
-            "TickStats: lateness = wake-up vs scheduled; tick -> wire = wake-up to the end of "
-            "`_tick` (which includes the snapshot for observers, after the setpoints).",
+            "TickStats: lateness = wake-up vs scheduled; tick -> wire = wake-up to the tick's "
+            "last setpoint sent (since 449ad00; before, to the end of `_tick`, which included "
+            "the snapshot for observers).",
             "",
             "| bridge | flights | ticks | missed | tick lateness p50 / p99 (ms) | tick -> wire "
             "p50 / p99 (ms) | bridge callbacks p50 / p99 / max (us) |",
