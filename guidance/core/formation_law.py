@@ -25,6 +25,7 @@ Where this departs from or extends the spec (each found by a failing case, see c
   for the FW plant with E4 off also when they lie on the current heading within
   `extra["frozen_look_m"]` (2.5 m);
 - an E1 episode outlives its look-ahead block by `extra["e1_hold_s"]` (1 s), keeping the side;
+  while it coasts so (the view clear) it flies on only through a gap it holds;
 - E1 counts a gap whose sector contains the reference bearing as on the latched side
   (`e1_gap_ahead`), keeps a held gap off the latched side, and holds an open sector only
   while the same obstacle bounds it (formation_law._hold_passage);
@@ -1426,6 +1427,10 @@ class GuidanceLaw:
             # _hold_passage holds none and follow_passages writes nothing; the sub-goals,
             # bounds and picks stay the law's read-only "none" arrays (the same values)
             if n_episode and e_pairs.k:
+                # coasting: in the e1_hold_s after the look-ahead cleared (no E2 escape); such
+                # an aircraft flies on only through a gap it holds, takes no new passage
+                coast = episode & ~blocked & (mode != esc.MODE_LM)
+                coasting = coast if coast.any() else None
                 subgoal, gap_bounds = subgoal.copy(), gap_bounds.copy()
                 psi_ref = np.arctan2(to_goal[:, 1], to_goal[:, 0])
                 into = (side, subgoal, gap_bounds, q_nav, p_nav)
@@ -1434,12 +1439,12 @@ class GuidanceLaw:
                     # the other (their small paths' steps, without the arrays in between)
                     e1_pick, any_gap = self._e1_rows(
                         q, psi, psi_ref, v, episode, side, going_on, state.e1_pick, e_pairs,
-                        e_centre, e_dlim, e_rav, into,
+                        e_centre, e_dlim, e_rav, into, coasting,
                     )  # fmt: skip
                 else:
                     e1_pick, any_gap = self._e1_arrays(
                         q, psi, psi_ref, v, episode, side, going_on, state.e1_pick, e_pairs,
-                        e_centre, e_dlim, e_rav, into,
+                        e_centre, e_dlim, e_rav, into, coasting,
                     )  # fmt: skip
 
         # u_alpha: consensus with the graph (eq 20, D2-D4, D19)
@@ -1756,13 +1761,27 @@ class GuidanceLaw:
         d_lim: FloatArray,
         r_av: FloatArray,
         into: tuple[IntArray, FloatArray, IntArray, FloatArray, FloatArray],
+        coasting: BoolArray | None = None,
     ) -> tuple[IntArray, bool]:
         """E1 for the aircraft in an episode: passage choice, hold and steering (writes `into`,
-        see follow_passages). Returns (the passages' identities, whether any has one)."""
+        see follow_passages). Returns (the passages' identities, whether any has one).
+
+        Robustness extension: a `coasting` aircraft (its look-ahead clear, the episode kept
+        by e1_hold_s for its side) steers only for the gap it holds, if that gap is still its
+        passage; it takes no new passage and no open sector, whose sub-goal is a way round an
+        obstacle it no longer needs to go round (S4 with host stalls: uav4, past the gap with
+        a clear view of its slot, took the open sector beyond o1 behind it). Its held
+        passage's identity is kept for when the look-ahead blocks again.
+        """
         chosen, chosen_side, cand = self._choose(
             q, psi, psi_ref, episode, side, pairs, centre, d_lim, r_av
         )
         chosen, e1_pick = _hold_passage(cand, chosen, psi_ref, side, going_on, held, self.params)
+        if coasting is not None:
+            for i in _nz(coasting):
+                if not (held[i, 0] == avs.KIND_GAP and np.array_equal(e1_pick[i], held[i])):
+                    chosen[i] = -1
+                    e1_pick[i] = held[i]
         any_gap = follow_passages(
             chosen, chosen_side, cand, q, v, self.plant == Plant.FW, self.limits.v_min_m_s,
             self.params.v_ref_m_s, into,
@@ -1784,6 +1803,7 @@ class GuidanceLaw:
         d_lim: FloatArray,
         r_av: FloatArray,
         into: tuple[IntArray, FloatArray, IntArray, FloatArray, FloatArray],
+        coasting: BoolArray | None = None,
     ) -> tuple[IntArray, bool]:
         """`_e1_arrays` for a small fleet on lists, bit for bit (the same steps as its small
         paths: _choose_rows, _hold_rows, _follow_rows)."""
@@ -1792,12 +1812,22 @@ class GuidanceLaw:
         chl, csl, cr = self._choose_rows(
             q, psi, pairs, centre, d_lim, r_av, (ql, psi.tolist(), pr, episode.tolist(), sl)
         )
+        co = coasting.tolist() if coasting is not None else None
         if not cr.aircraft:  # as _hold_passage: nothing chosen, nothing held
-            return _full((n, 3), -1, np.intp), False
+            none = _full((n, 3), -1, np.intp)
+            if co is not None:  # (as _e1_arrays: a coasting aircraft keeps its identity)
+                none[coasting] = held[coasting]
+            return none, False
         ratio = float(
             self.params.extra.get("e1_hold_ratio", EXTRA_DEFAULTS["e1_hold_ratio"])
         )  # as _hold_passage
-        chl, pick = _hold_rows(cr, chl, pr, sl, going_on.tolist(), held.tolist(), ratio)
+        hl = held.tolist()
+        chl, pick = _hold_rows(cr, chl, pr, sl, going_on.tolist(), hl, ratio)
+        if co is not None:  # as _e1_arrays
+            for i, c in enumerate(co):
+                if c and not (hl[i][0] == avs.KIND_GAP and list(pick[i]) == hl[i]):
+                    chl[i] = -1
+                    pick[i] = tuple(hl[i])
         e1_pick = np.array(pick, dtype=np.intp).reshape(n, 3)
         if max(chl) < 0:
             return e1_pick, False

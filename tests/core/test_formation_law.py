@@ -384,3 +384,41 @@ def test_a_held_gap_is_not_given_up_to_fly_round_one_of_its_own_walls(
     assert _hold(rows(1), 1, -1, held) == (0, held)
     # beyond another obstacle, the clearly better passage takes over
     assert _hold(rows(2), 1, -1, held)[0] == 1
+
+
+@pytest.mark.parametrize("small", [True, False], ids=["lists", "arrays"])
+@pytest.mark.parametrize("field", ["one obstacle", "gap"])
+def test_a_coasting_aircraft_flies_on_through_its_held_gap_only(field: str, small: bool) -> None:
+    from guidance.core import avoidance_strategy as avs
+    from guidance.core.light_transmission import near_pairs
+
+    law = make_law()
+    e1 = law._e1_rows if small else law._e1_arrays
+    q = np.zeros((1, 2))
+    if field == "gap":  # a gap straight ahead, flankers narrowing the open sectors beyond
+        centre = np.array([[4.0, 1.6], [4.0, -1.6], [2.0, 3.0], [2.0, -3.0]])
+        radius = np.full(4, 0.5)
+    else:  # one obstacle a little left of the course
+        centre, radius = np.array([[4.0, 0.3]]), np.array([1.0])
+    d_lim = radius + LawParams().m_s_m
+    r_av = d_lim + LawParams().m_a_m
+    pairs = near_pairs(q, centre, LawParams().dr_max_m)
+
+    def run(held: np.ndarray, coasting: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        into = (np.zeros(1, np.intp), np.full((1, 2), np.nan), np.full((1, 2), -1, np.intp),
+                np.zeros((1, 2)), np.zeros((1, 2)))  # fmt: skip
+        pick, _ = e1(
+            q, np.zeros(1), np.zeros(1), np.full(1, 2.5), np.ones(1, bool), np.zeros(1, np.intp),
+            np.ones(1, bool), held, pairs, centre, d_lim, r_av, into, coasting,
+        )  # fmt: skip
+        return pick, into[1]
+
+    pick, sub = run(np.full((1, 3), -1, np.intp), None)  # blocked: a passage is chosen
+    kind = avs.KIND_GAP if field == "gap" else avs.KIND_OPEN
+    assert pick[0, 0] == kind and np.all(np.isfinite(sub))
+    coast_pick, coast_sub = run(pick, np.ones(1, bool))  # the look-ahead clear now
+    assert coast_pick.tolist() == pick.tolist()  # the identity is kept for a new block
+    if field == "gap":
+        assert np.array_equal(coast_sub, sub)  # flies on through the gap it holds
+    else:
+        assert np.all(np.isnan(coast_sub))  # no way round an obstacle it need not go round

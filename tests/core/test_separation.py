@@ -185,29 +185,29 @@ def test_e5_pursuit_turns_at_the_full_rate_toward_a_slot_outside_the_turn_circle
     assert a.setpoint.heading_rad[0] > b.setpoint.heading_rad[0]
 
 
-# Field 109 of bench/bench_montecarlo.py (seed 0): UAV4's E1 side flipped while it flew round
-# obstacle 8 (its latched side's edge had left the +-pi/2 view), asking for a turn back across
-# the obstacle's face at 3 m/s; with the flip refused it keeps the margin.
-FIELD_109 = (
+# Field 0 of bench/bench_montecarlo.py (seed 0), taken again after the E1 passage fixes of
+# 2026-12-12 made field 109 (the earlier case: UAV4's side flipped while it flew round an
+# obstacle whose edge had left the +-pi/2 view, asking for a turn back across its face) pass
+# with or without the side rule: here, with the passage hold off, the flip is still refused
+# only by the side rule (clearance 0.46 m with it, 0.09 m without).
+FIELD = (
     [
-        [11.3911, 5.7474],
-        [4.2633, 4.8663],
-        [7.8112, 5.0342],
-        [4.2098, 10.4827],
-        [3.7963, 0.8005],
-        [10.628, 9.623],
-        [7.2041, 1.4861],
-        [8.2002, 14.2046],
-        [1.6317, 7.734],
+        [5.9456, -0.8917], [4.4265, 10.5794], [11.638, 7.0511], [7.7123, 9.3441],
+        [8.5932, 15.3932], [1.8925, 5.0249], [5.2927, 5.0924], [3.3112, 1.9614],
+        [8.5253, 2.9462], [14.587, 8.0888], [6.3883, 13.152], [9.7745, 11.6706],
+        [1.848, 8.7882], [-1.0181, 5.9123],
     ],
-    [0.9961, 0.7441, 0.4324, 0.8, 0.8247, 0.4535, 0.7259, 0.5606, 0.6564],
-)
+    [
+        0.5619, 0.8377, 0.4202, 0.8024, 0.6302, 0.6334, 0.7152, 0.5384, 0.9653, 0.6657, 0.4038,
+        0.4422, 0.4029, 0.4026,
+    ],
+)  # fmt: skip
 
 
 def field_clearance(keep_side: bool, hold: bool = False) -> float:
     mission = Path(__file__).resolve().parents[2] / "missions" / "paper-fig8-obstacles.yaml"
     base = load_mission(mission).to_scenario()
-    obstacles = Obstacles(np.array(FIELD_109[0]), np.array(FIELD_109[1]))
+    obstacles = Obstacles(np.array(FIELD[0]), np.array(FIELD[1]))
     # the passage hysteresis (formation_law._hold_passage) also avoids this flip: off here
     # (a ratio no passage can meet) unless asked, so the side rule is tested by itself
     # (a ratio no passage can meet) unless asked, and so does counting the gap straight ahead
@@ -222,6 +222,6 @@ def field_clearance(keep_side: bool, hold: bool = False) -> float:
 
 def test_e1_keeps_its_side_when_the_flip_cannot_be_flown() -> None:
     kept = field_clearance(True)
-    assert kept >= LawParams().m_s_m  # the limit safety distance holds [0.45]
-    assert field_clearance(False) < kept  # and the side rule is what keeps it [0.05]
-    assert field_clearance(True, hold=True) >= LawParams().m_s_m  # the default law [0.64]
+    assert kept >= LawParams().m_s_m  # the limit safety distance holds [0.46]
+    assert field_clearance(False) < kept  # and the side rule is what keeps it [0.09]
+    assert field_clearance(True, hold=True) >= LawParams().m_s_m  # the default law [0.30]
