@@ -272,7 +272,9 @@ class SimSpec(_Model):
     """What the simulator (and `guidance simulate`) reads: time step, start states, world."""
 
     physics_dt_s: Annotated[float, Strict(), AllowInfNan(False), Field(gt=0.0, le=1.0)] = 0.01
-    speed: Annotated[float, Strict(), AllowInfNan(False), Field(gt=0.0, le=1000.0)] = 10.0
+    # 5x by default, as the shipped missions: at 10x a 0.1 s stall of the service's loop is
+    # PX4's 1 s offboard-loss timeout (about one `make demo` in 6 ended in AUTO.LOITER)
+    speed: Annotated[float, Strict(), AllowInfNan(False), Field(gt=0.0, le=1000.0)] = 5.0
     seed: Annotated[int, Strict(), Field(ge=0, le=2**63 - 1)] = 0
     start: dict[Ident, StartSpec] = Field(default_factory=dict)
     start_frozen: Bool = True

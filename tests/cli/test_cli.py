@@ -191,3 +191,20 @@ def test_a_new_subcommand_is_one_more_command_record(capsys: pytest.CaptureFixtu
 def test_every_shipped_mission_validates(mission: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["validate", str(mission)]) == EXIT_OK
     assert "`guidance simulate` can fly it" in capsys.readouterr().out
+
+
+def test_a_reader_that_goes_away_is_not_an_error() -> None:
+    """`guidance validate M | head -1`: the pipe closes under the writer; no traceback."""
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # the reader is gone before the first line is written
+    try:
+        proc = subprocess.run(
+            [str(Path(sys.executable).parent / "guidance"), "validate",
+             "missions/paper-fig8-obstacles.yaml"],
+            stdout=write_end, stderr=subprocess.PIPE, text=True, timeout=60,
+            cwd=Path(__file__).resolve().parents[2],
+        )  # fmt: skip
+    finally:
+        os.close(write_end)
+    assert "Traceback" not in proc.stderr, proc.stderr
+    assert proc.returncode == 0
