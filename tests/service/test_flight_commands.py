@@ -120,7 +120,10 @@ async def test_pause_with_an_aircraft_station_keeping_loiters_it_too_and_resume_
     loiter, the station-keeping one included: left in OFFBOARD without setpoints (the law
     does not tick while paused) PX4's offboard-loss failsafe took it to Hold a second later,
     the service let it go as taken over (phase external), and, the leader being gone with the
-    rest paused, the flight ended 'leader_lost' (issue 4)."""
+    rest paused, the flight ended 'leader_lost' (issue 4). Since the E1 passage fixes of
+    2026-12-12 S1's leader arrives last as often as not, so the pause is taken as soon as
+    any aircraft is at its slot with another still on its way; a station-keeping aircraft
+    taken by the failsafe would still show as 'external' (asserted below)."""
     rec = Recorder()
     q: asyncio.Queue[OperatorCommand] = asyncio.Queue()
     seen: dict[str, Any] = {}
@@ -128,11 +131,10 @@ async def test_pause_with_an_aircraft_station_keeping_loiters_it_too_and_resume_
     async def during(service: Any, sim: Any) -> None:
         service.observers.append(rec)
         service.commands = q
-        lead = service.formation.leader
         await until(
             lambda: (
                 len(service.slots) == service.n
-                and service.slots[lead].phase is Phase.ARRIVED
+                and any(s.phase is Phase.ARRIVED for s in service.slots)
                 and any(s.phase is Phase.FORMATION for s in service.slots)
             )
         )
@@ -146,10 +148,9 @@ async def test_pause_with_an_aircraft_station_keeping_loiters_it_too_and_resume_
         q.put_nowait(OperatorCommand("r", "resume"))
         await until(lambda: "r" in rec.results)
 
-    # S1: the leader reaches its slot about 2.5 s before the last follower
+    # S1: the first aircraft reaches its slot about 2 s before the last (offline 8.1 / 10.35 s)
     flight = await fly("paper-fig8-obstacles.yaml", "px4", during=during)
-    lead_id = flight.service.scenario.ids[flight.service.scenario.formation.leader]
-    assert seen["at_pause"][lead_id] is Phase.ARRIVED, seen
+    assert Phase.ARRIVED in seen["at_pause"].values(), seen
     assert flight.result.reason == "arrived", (flight.result, flight.service._events[-8:])
     assert rec.results["p"][0] and rec.results["r"][0]
     assert set(seen["paused"].values()) == {Phase.PAUSED}, seen["paused"]
