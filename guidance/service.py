@@ -210,6 +210,10 @@ class Slot:
     final_task: asyncio.Task[bool] | None = None
 
 
+# a tick this late (wall s) first lets the loop read what arrived during the stall
+LATE_YIELD_S = 0.02
+
+
 @dataclass
 class TickStats:
     """Timing of the control loop, for the benchmarks (wall seconds)."""
@@ -818,6 +822,12 @@ class FormationService:
                 await asyncio.sleep(wait_wall)
             wake = time.monotonic()
             lateness = wake - scheduled_wall
+            if lateness > LATE_YIELD_S:
+                # the host stalled (a loaded or virtualised machine pauses every process at
+                # once): let the telemetry that queued meanwhile in, so the tick uses it and
+                # the vehicles' clocks are re-anchored, rather than projecting across the stall
+                await asyncio.sleep(0.001)
+                wake = time.monotonic()
             if next_vehicle_t is not None:
                 next_vehicle_t += period
                 now_v = self._fleet_time(wake)

@@ -183,3 +183,22 @@ async def test_tick_to_wire_ends_at_the_last_setpoint_not_after_the_observers(fl
     wire = sorted(st.tick_to_wire_s)
     # the setpoints of 5 aircraft go out in about 1-2 ms; the observer's 5 ms comes after
     assert wire[len(wire) // 2] < 0.004, wire[len(wire) // 2]
+
+
+async def test_a_host_stall_is_not_counted_as_ticks_the_vehicles_flew(fly: Any) -> None:
+    """The whole process pauses (as a VM pause does): the simulator's clock slips with it,
+    and the service, waking late, reads the telemetry that queued before it ticks, so its
+    view of the vehicles' clock is re-anchored instead of projected across the stall."""
+    import time
+
+    async def during(service: Any, sim: Any) -> None:
+        await until(lambda: service.law is not None and service.t_s > 0.5)
+        for _ in range(3):
+            time.sleep(0.3)  # 0.9 s of flight at 3x, were it flown through
+            await asyncio.sleep(0.3)
+
+    flight = await fly("paper-fig7-formation.yaml", "px4", during=during, max_duration_s=4.0)
+    st = flight.result.stats
+    assert max(st.lateness_s) > 0.25  # the stalls happened, in the loop's own figures
+    # projected across, each would count ~18 missed ticks (0.9 s of vehicle time at 20 Hz)
+    assert st.missed < 10, st.missed

@@ -212,3 +212,32 @@ def test_thread_api_and_determinism() -> None:
         return st.q
 
     assert np.array_equal(traj(3), traj(3))
+
+
+async def test_a_host_stall_slips_the_simulated_clock_instead_of_flying_through_it() -> None:
+    import time
+
+    port = free_udp_port()
+    m = parse_sim_mission(mission(port), "test")
+    async with SimServer(m, speed=4.0, max_catchup_s=0.025) as sim:
+        await asyncio.sleep(0.2)
+        t0, overruns = sim.state.t, sim.overruns
+        time.sleep(0.5)  # the whole process stalls (as a VM pause does), the sim included
+        await asyncio.sleep(0.05)
+        t1 = sim.state.t
+    # caught up: at most 25 ms of wall time (0.1 s of flight at 4x) plus the 50 ms of
+    # normal running; flying through it would have been 2.2 s
+    assert t1 - t0 < 4.0 * (0.025 + 0.05) + 0.05, t1 - t0
+    assert sim.overruns > overruns
+
+
+async def test_without_a_stall_the_clock_keeps_pace_with_the_wall() -> None:
+    port = free_udp_port()
+    m = parse_sim_mission(mission(port), "test")
+    async with SimServer(m, speed=4.0) as sim:
+        loop = asyncio.get_running_loop()
+        w0, t0 = loop.time(), sim.state.t
+        await asyncio.sleep(1.0)
+        ratio = (sim.state.t - t0) / (loop.time() - w0)
+    # 4x; a host stall on the way may slip it a little (the build VM: ~1.6 per second)
+    assert 3.0 < ratio <= 4.05, ratio
