@@ -69,16 +69,16 @@ CASES = {
 
 # Known defect (issue 4, open): four cases pass in most runs but not all. They still fly and
 # assert everything on every run (the report shows XFAIL / XPASS); they do not gate the build.
-# The cause measured on the build VM: host stalls of 20-64 ms (an idle sleep loop sees ~1.6 a
-# second), 3x that in flight time here, during which every aircraft flies its last setpoint;
-# guidance.simulate's stall model reproduces the failures offline (bench_robustness, "stalls").
-# Rates measured 2026-12-12 after the E1 passage fixes of that day (runs of this module's cases):
-# - S6-px4, 2 runs in 10: a neighbour's E4 push sends a follower toward row 2's obstacle
-#   (clearance 0.09-0.23 m against 0.25 m; once an aircraft-aircraft contact).
-# - S4-px4, 2 runs in 10: uav4 reaches the gap too far right and loops back to it,
-#   e_F(8 s) 4.0-4.6 m against 0.5 m (offline with stalls 14 of 16 seeds pass).
-# - S4-ardupilot, 0 runs in 14 since (3 in 6 before): kept marked until a longer series.
-# - S1-px4, 1 run in 15 (before): uav4's clearance 0.13 m against 0.25 m once.
+# The cause measured on the build VM: host pauses of 20-100 ms (an idle sleep loop sees
+# ~1.6 a second, on both vCPUs at once). Until d52e2ba the simulator caught each pause up,
+# every aircraft flying it on its last setpoint (3x that in flight time here; guidance.
+# simulate's stall model reproduces those failures offline: bench_robustness, "stalls");
+# since, its clock slips with the host. Rates measured 2026-12-12 since d52e2ba:
+# - S6-px4, 2 runs in 8: clearance 0.16-0.24 m against 0.25 m (before, 4 in 10, some with
+#   contacts): an aircraft passing row 2's obstacle inside the safety margin.
+# - S4-ardupilot, 1 run in 26: uav2 and uav4 meeting inside the gap, both touching a wall.
+# - S4-px4, 0 runs in 34 (2 in 10 before); S1-px4, 0 in 21 (1 in 15 before): kept marked
+#   until a longer series.
 FLAKY_ONLINE = pytest.mark.xfail(
     strict=False,
     reason="issue 4: S1-px4, S4, S6-px4 not yet robust over MAVLink (see UNSTABLE's comment)",
