@@ -17,7 +17,8 @@ pytestmark = pytest.mark.slow
 # 26 runs of both flavours since the law's start and release fixes of the service)
 # Known defect (issue 4): a 2-D aircraft contact during the climb-out and join, once in ~25
 # runs (16/16 and 10/10 before; once again in a fresh-clone run at 477e752). It still flies
-# and asserts everything; it does not gate until the join is made robust.
+# and asserts everything; it does not gate until the join is made robust. Since the
+# simulator's clock slips with host pauses (d52e2ba): 0 contacts in 14 runs of each flavour.
 @pytest.mark.xfail(strict=False, reason="issue 4: a 2-D contact in the join, about 1 run in 25")
 @pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
 async def test_takeoff_then_formation(
