@@ -80,6 +80,14 @@ NOISE_SETTINGS: dict[str, dict[str, Any]] = {
         "stall_rate_hz": 0.5,
         "stall_max_s": 0.2,
     },
+    # what is left of them since the simulator's clock slips with a host pause longer than
+    # 25 ms of wall time (vehicle_sim.server, max_catchup_s): up to 75 ms of flight at 3x
+    "slipped": {
+        "position_noise_m": 0.02,
+        "heading_noise_rad": math.radians(1.0),
+        "stall_rate_hz": 0.5,
+        "stall_max_s": 0.075,
+    },
 }
 
 # (case, mission, plant, navigation) of every ltm-apf line of spec section 6
