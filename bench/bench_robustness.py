@@ -2,12 +2,15 @@
 
 Every ltm-apf line of spec section 6 (tests/acceptance/paper_flights.py: LTM_CASES) is flown
 offline over several seeds with a degraded observation (guidance/simulate.py's model):
-`pos2cm` = 2 cm Gaussian position noise; `wire` = that plus 1 deg heading noise and a
-one-control-tick observation delay. Each run is judged by the full acceptance of its case
-(acceptance_failures); the table gives the pass count per case and setting and the first
-failure reasons.
+`pos2cm` = 2 cm Gaussian position noise; `wire` = that plus 1 deg heading noise; `aged` =
+the wire plus a one-control-tick observation delay; `stalls` = the wire plus host stalls
+(no tick for up to 0.2 s, 0.5 a flight second, every aircraft on its last setpoint);
+`slipped` = the same with stalls up to 75 ms (what the simulator's slipping clock leaves).
+Each run is judged by the full acceptance of its case (acceptance_failures); the table
+gives the pass count per case and setting and the first failure reasons.
 
-    .venv/bin/python bench/bench_robustness.py [--seeds 8] [--settings pos2cm wire] [--no-write]
+    .venv/bin/python bench/bench_robustness.py [--seeds 8] [--settings pos2cm wire stalls]
+        [--cases S4 S6] [--no-write]
 """
 
 from __future__ import annotations
