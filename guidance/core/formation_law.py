@@ -37,6 +37,8 @@ Where this departs from or extends the spec (each found by a failing case, see c
 - D22 capture: while the slot lies inside the minimum turn circle, the FW flies straight;
   E5: within `capture_r_m` of the slot (and clear of obstacles, episodes and E4) it pursues
   the slot at up to the full turn rate;
+- E6 (FW): a commanded heading into an obstacle's limit circle nearer than the turn radius
+  plus `guard_react_s` of flight is turned to the circle's tangent (obstacle_guard);
 - u is capped by norm at U_ABS_MAX before the saturations (numerics only).
 E1's refinements, E4 and E5 act in `ltm-apf` only: `apf` and `ltm-literal` fly bit for bit
 as before them.
@@ -65,6 +67,7 @@ from scipy.spatial import cKDTree
 
 from guidance.core import avoidance_strategy as avs
 from guidance.core import escape as esc
+from guidance.core import obstacle_guard as guard
 from guidance.core import separation as sep
 from guidance.core.kinematics import (
     Setpoint,
@@ -1609,6 +1612,11 @@ class GuidanceLaw:
                 self.control_dt_s / self._heading_gain,
                 self.control_dt_s / self._speed_gain,
             )
+            if ltm_apf and prm.guard_react_s > 0.0 and pairs.k:
+                # E6: no heading into a limit circle too near to turn away from
+                heading, _ = guard.guard_headings(
+                    heading, psi, v, pairs, d_lim, ctrl, lim, prm.guard_react_s
+                )
             setpoint = Setpoint(heading, speed, _full(n, self.altitude_m))
         else:
             norm = np.sqrt(np.sum(u * u, axis=1))

@@ -149,6 +149,9 @@ class LawParams:
     # E1 refinement (extension, ltm-apf only): keep the latched side when giving it up would
     # need a turn whose minimum-radius circle cuts a limit circle (formation_law._choose)
     e1_keep_side: bool = True
+    # E6 (extension, ltm-apf FW only): the heading guard looks at limit circles nearer than
+    # the turn radius plus this much flight (obstacle_guard); 0 disables
+    guard_react_s: float = 0.1
     # E1 refinement (extension, ltm-apf only): a gap whose sector contains the reference
     # bearing counts as on the latched side (avoidance_strategy.passage_side)
     e1_gap_ahead: bool = True

@@ -75,6 +75,7 @@ DIMENSIONS: dict[str, tuple[int, int]] = {
     "sep_overtake": (0, 0),
     "capture_r_m": (1, 0),
     "e1_keep_side": (0, 0),
+    "guard_react_s": (0, 1),
     "e1_gap_ahead": (0, 0),
     "extra": (0, 0),  # per key, below
 }

@@ -16,17 +16,15 @@ from paper_flights import LTM_CASES, NOISE_SETTINGS, acceptance_failures, fly_no
 
 SEEDS = (0, 1, 2, 3)
 
-# Not robust yet (measured over 16 seeds, bench/RESULTS.md): S6 misses its acceptance in
-# about 5 of 16 seeds with either setting: an E4 push from a neighbour opposes uav2's right
-# turn round row 2's right obstacle, which it is heading straight at (clearance 0.05-0.23 m
-# against 0.25 m), or the leader arrives at 15.2-15.5 s. Dropping, or handing to the other
-# aircraft, the part of an E4 push that points into an obstacle did not help it and cost the
-# Monte Carlo aircraft contacts (RESULTS.md). S0-fw with heading noise: the FW setpoint is
-# the observed heading plus the law's turn, so 1 deg of heading noise goes straight into the
-# command, and e_F / e_T(8 s) reach 0.10-0.12 m against 0.10 m in 7 of 16 seeds (these four
-# seeds happen to pass: it is marked all the same).
+# Not robust yet (measured over 16 seeds, bench/RESULTS.md): S0-fw with heading noise: the
+# FW setpoint is the observed heading plus the law's turn, so 1 deg of heading noise goes
+# straight into the command, and e_F / e_T(8 s) reach 0.10-0.14 m against 0.10 m in 7 of 16
+# seeds (these four seeds happen to pass: it is marked all the same). S6, marked until the
+# E6 heading guard (guidance/core/obstacle_guard.py), meets it in 16 of 16 seeds with
+# either setting since (it missed in 3-5: an aircraft headed at row 1's or row 2's
+# obstacles too near to turn away, clearance 0.13-0.24 m against 0.25 m).
 # Non-strict: they fly and assert everything on every run; an XPASS shows in the report.
-NOT_ROBUST = {("S0-fw", "wire"), ("S6", "pos2cm"), ("S6", "wire")}
+NOT_ROBUST = {("S0-fw", "wire")}
 
 
 def _params() -> list[object]:

@@ -1,0 +1,126 @@
+"""E6, the fixed-wing heading guard (guidance/core/obstacle_guard.py)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from guidance.core.kinematics import turn_rate_limit
+from guidance.core.light_transmission import near_pairs
+from guidance.core.obstacle_guard import guard_headings
+from guidance.core.params import Limits
+
+LIM = Limits()
+D_LIM = np.array([1.25])  # r = 1 m plus m_s
+
+
+def guard(
+    q: list[list[float]],
+    heading: list[float],
+    v: list[float],
+    centre: list[list[float]] | None = None,
+    d_lim: np.ndarray = D_LIM,
+    ctrl: list[bool] | None = None,
+    psi: list[float] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    qa = np.array(q, dtype=np.float64)
+    c = np.array(centre if centre is not None else [[4.0, 0.0]], dtype=np.float64)
+    pairs = near_pairs(qa, c, 5.0)
+    n = qa.shape[0]
+    return guard_headings(
+        np.array(heading, dtype=np.float64),
+        np.array(psi if psi is not None else heading, dtype=np.float64),
+        np.array(v, dtype=np.float64),
+        pairs,
+        d_lim,
+        np.array(ctrl if ctrl is not None else [True] * n),
+        LIM,
+        0.1,
+    )
+
+
+def reach(v: float) -> float:
+    va = np.array([v])
+    return float(va[0] / turn_rate_limit(va, LIM)[0] + v * 0.1)
+
+
+def test_a_heading_into_a_near_limit_circle_is_turned_to_its_tangent() -> None:
+    v = 2.0
+    x = 4.0 - 1.25 - 0.5 * reach(v)  # within reach of the limit circle
+    out, turned = guard([[x, 0.0]], [0.05], [v])  # 3 deg left of the centre's bearing
+    half = math.asin(1.25 / (4.0 - x))
+    assert turned[0]
+    assert out[0] == pytest.approx(half)  # the nearer edge, on the side it leaned to
+    out, _ = guard([[x, 0.0]], [-0.05], [v])
+    assert out[0] == pytest.approx(-half)
+
+
+def test_exactly_at_the_centre_the_aircraft_own_heading_picks_the_side_then_left() -> None:
+    x = 4.0 - 1.25 - 0.3
+    half = math.asin(1.25 / (4.0 - x))
+    out, _ = guard([[x, 0.0]], [0.0], [2.0], psi=[-0.2])
+    assert out[0] == pytest.approx(-half)
+    out, _ = guard([[x, 0.0]], [0.0], [2.0], psi=[0.0])
+    assert out[0] == pytest.approx(half)
+
+
+def test_no_turn_when_far_outside_the_cone_or_not_under_control() -> None:
+    v = 2.0
+    far = 4.0 - 1.25 - 1.5 * reach(v)
+    out, turned = guard([[far, 0.0]], [0.0], [v])  # pointed at it, but room to turn
+    assert not turned[0] and out[0] == 0.0
+    near = 4.0 - 1.25 - 0.3
+    out, turned = guard([[near, 0.0]], [1.2], [v])  # pointed clear of the circle
+    assert not turned[0] and out[0] == 1.2
+    out, turned = guard([[near, 0.0]], [0.0], [v], ctrl=[False])
+    assert not turned[0] and out[0] == 0.0
+
+
+def test_the_nearest_limit_circle_decides() -> None:
+    # two obstacles ahead, the nearer one 0.2 m off the limit circle
+    centre = [[1.9, 0.0], [3.5, 0.5]]
+    d_lim = np.array([1.25, 1.25])
+    out, turned = guard([[0.0, 0.0]], [0.01], [2.0], centre=centre, d_lim=d_lim)
+    assert turned[0]
+    assert out[0] == pytest.approx(math.asin(1.25 / 1.9))
+
+
+def test_the_turn_needed_grows_with_speed() -> None:
+    # at v_max the turn radius is larger than at v_min: the guard looks further ahead
+    assert reach(LIM.v_max_m_s) > reach(LIM.v_min_m_s)
+    x = 4.0 - 1.25 - 0.5 * (reach(LIM.v_min_m_s) + reach(LIM.v_max_m_s))
+    _, slow = guard([[x, 0.0]], [0.0], [LIM.v_min_m_s])
+    _, fast = guard([[x, 0.0]], [0.0], [LIM.v_max_m_s])
+    assert fast[0] and not slow[0]
+
+
+def test_s6_under_noise_keeps_the_margin_with_the_guard_and_not_without() -> None:
+    # seed 0 of the wire setting: uav1 headed straight for row 1's left obstacle at 1 m/s,
+    # 0.4 m from its limit circle (clearance 0.13 m against 0.25 m without the guard)
+    import sys
+    from dataclasses import replace
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "acceptance"))
+    from paper_flights import NOISE_SETTINGS, Run, acceptance_failures
+
+    from guidance.core.params import Method
+    from guidance.metrics import compute_metrics
+    from guidance.mission import load_mission
+    from guidance.simulate import simulate
+
+    mission = Path(__file__).resolve().parents[2] / "missions" / "paper-fig13-multi-obstacle.yaml"
+    m = load_mission(mission)
+    base = m.to_scenario(method=Method.LTM_APF)
+
+    def fly(react_s: float) -> Run:
+        sc = replace(base, params=replace(base.params, guard_react_s=react_s))
+        traj = simulate(sc, seed=0, **NOISE_SETTINGS["wire"])
+        return Run(sc, traj, compute_metrics(sc, traj, obstacle_ids=m.obstacle_ids()))
+
+    guarded, bare = fly(0.1), fly(0.0)
+    assert not acceptance_failures("S6", guarded), acceptance_failures("S6", guarded)
+    assert guarded.metrics["min_clearance_m"] >= 0.25
+    assert bare.metrics["min_clearance_m"] < 0.25, bare.metrics["min_clearance_m"]
