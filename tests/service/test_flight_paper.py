@@ -73,12 +73,14 @@ CASES = {
 # ~1.6 a second, on both vCPUs at once). Until d52e2ba the simulator caught each pause up,
 # every aircraft flying it on its last setpoint (3x that in flight time here; guidance.
 # simulate's stall model reproduces those failures offline: bench_robustness, "stalls");
-# since, its clock slips with the host. Rates measured 2026-12-12 since d52e2ba:
-# - S6-px4, 2 runs in 8: clearance 0.16-0.24 m against 0.25 m (before, 4 in 10, some with
-#   contacts): an aircraft passing row 2's obstacle inside the safety margin.
-# - S4-ardupilot, 1 run in 26: uav2 and uav4 meeting inside the gap, both touching a wall.
-# - S4-px4, 0 runs in 34 (2 in 10 before); S1-px4, 0 in 21 (1 in 15 before): kept marked
-#   until a longer series.
+# since, its clock slips with the host. Rates measured 2026-12-12 since d52e2ba and the E6
+# heading guard (b7f6260):
+# - S4-ardupilot, 1 run in 8 (2 in 34 since d52e2ba): a follower round the other side of
+#   an obstacle, e_F(8 s) 8 m against 0.5 m; once before the guard, two followers meeting in
+#   the gap and touching its walls.
+# - S6-px4, 0 runs in 18 with the guard (2 in 8 before it: clearance 0.16-0.24 m).
+# - S4-px4, 0 runs in 38; S1-px4, 0 in 25 (they failed 2 in 10 and 1 in 15 before
+#   d52e2ba). Kept marked until a longer series.
 FLAKY_ONLINE = pytest.mark.xfail(
     strict=False,
     reason="issue 4: S1-px4, S4, S6-px4 not yet robust over MAVLink (see UNSTABLE's comment)",
