@@ -75,10 +75,10 @@ CASES = {
 # simulate's stall model reproduces those failures offline: bench_robustness, "stalls");
 # since, its clock slips with the host. Rates measured 2026-12-12 since d52e2ba and the E6
 # heading guard (b7f6260):
-# - S4-ardupilot, 1 run in 8 (2 in 34 since d52e2ba): a follower round the other side of
+# - S4-ardupilot, 1 run in 20 (2 in 46 since d52e2ba): a follower round the other side of
 #   an obstacle, e_F(8 s) 8 m against 0.5 m; once before the guard, two followers meeting in
 #   the gap and touching its walls.
-# - S6-px4, 0 runs in 18 with the guard (2 in 8 before it: clearance 0.16-0.24 m).
+# - S6-px4, 0 runs in 28 with the guard (2 in 8 before it: clearance 0.16-0.24 m).
 # - S4-px4, 0 runs in 38; S1-px4, 0 in 25 (they failed 2 in 10 and 1 in 15 before
 #   d52e2ba). Kept marked until a longer series.
 FLAKY_ONLINE = pytest.mark.xfail(
