@@ -31,9 +31,10 @@ async def wait_for(cond: Any, timeout_s: float = 60.0, step_s: float = 0.02) -> 
 # flipping on cm-level observation noise; 19 of 19 runs without since the core's noise
 # robustness work and the service's start and release fixes)
 # Known defect (issue 4, open): since the E1 passage rules of 2026-12-12 an aircraft-aircraft
-# or obstacle contact again, 2 runs in 12 before the simulator's clock slipped with host
-# pauses, 3 in 41 since (uav1 with uav5 once, uav4 with o3 once): E4 against 50 +- 20 ms of
-# latency. It still flies and asserts everything; it does not gate the build.
+# or obstacle contact again: 2 runs in 12 before the simulator's clock slipped with host
+# pauses (once uav4 with o3), 3 in 41 since (once uav1 with uav5, once uav1 with uav3 in the
+# loiter after arrival, once not recorded): E4 against 50 +- 20 ms of latency is the lead.
+# It still flies and asserts everything; it does not gate the build.
 @pytest.mark.xfail(strict=False, reason="issue 4: a contact under loss + latency, ~1 run in 14")
 async def test_lossy_late_links_obstacle_mission_completes_without_collision(fly: Any) -> None:
     """S1 with 10 % loss and 50 +- 20 ms latency (simulated time) on every link, both ways."""
