@@ -174,10 +174,13 @@ def simulate(
     k = 0
     for k in range(ticks):
         t = k * control_dt
-        starts = stall_rng is not None and k > held_until and k > 0
-        if starts and stall_rng.random() < stall_rate_hz * control_dt:  # type: ignore[union-attr]
-            d = stall_rng.uniform(0.0, stall_max_s)  # type: ignore[union-attr]
-            held_until = k + int(d / control_dt)  # whole ticks skipped
+        if (
+            stall_rng is not None
+            and k > held_until
+            and k > 0
+            and stall_rng.random() < stall_rate_hz * control_dt
+        ):
+            held_until = k + int(stall_rng.uniform(0.0, stall_max_s) / control_dt)  # whole ticks
         held = out is not None and k <= held_until
         seen, seen_psi, seen_v = plant.q, plant.psi, plant.v
         if obs_delay_ticks:

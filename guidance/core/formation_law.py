@@ -1041,6 +1041,21 @@ def _hold_rows(
     return out, pick
 
 
+def _coast_rows(
+    chosen: list[int],
+    pick: list[tuple[int, int, int]],
+    held: list[list[int]],
+    coasting: list[bool],
+) -> None:
+    """E1 coasting (see GuidanceLaw._e1_arrays), in place on both paths' lists: a coasting
+    aircraft keeps its choice only if it is the gap it held; otherwise it steers for none and
+    keeps the held passage's identity for when the look-ahead blocks again."""
+    for i, c in enumerate(coasting):
+        if c and not (held[i][0] == avs.KIND_GAP and list(pick[i]) == held[i]):
+            chosen[i] = -1
+            pick[i] = (held[i][0], held[i][1], held[i][2])
+
+
 class GuidanceLaw:
     """Eq 20 with the LTM weights (eqs 1-10), Alg. 1 and E1-E3, over N aircraft (pure)."""
 
@@ -1786,10 +1801,10 @@ class GuidanceLaw:
         )
         chosen, e1_pick = _hold_passage(cand, chosen, psi_ref, side, going_on, held, self.params)
         if coasting is not None:
-            for i in _nz(coasting):
-                if not (held[i, 0] == avs.KIND_GAP and np.array_equal(e1_pick[i], held[i])):
-                    chosen[i] = -1
-                    e1_pick[i] = held[i]
+            chl, pick = chosen.tolist(), [(a, b, c) for a, b, c in e1_pick.tolist()]
+            _coast_rows(chl, pick, held.tolist(), coasting.tolist())
+            chosen = np.array(chl, dtype=np.intp)
+            e1_pick = np.array(pick, dtype=np.intp).reshape(-1, 3)
         any_gap = follow_passages(
             chosen, chosen_side, cand, q, v, self.plant == Plant.FW, self.limits.v_min_m_s,
             self.params.v_ref_m_s, into,
@@ -1820,22 +1835,19 @@ class GuidanceLaw:
         chl, csl, cr = self._choose_rows(
             q, psi, pairs, centre, d_lim, r_av, (ql, psi.tolist(), pr, episode.tolist(), sl)
         )
-        co = coasting.tolist() if coasting is not None else None
+        hl = held.tolist()
         if not cr.aircraft:  # as _hold_passage: nothing chosen, nothing held
-            none = _full((n, 3), -1, np.intp)
-            if co is not None:  # (as _e1_arrays: a coasting aircraft keeps its identity)
-                none[coasting] = held[coasting]
-            return none, False
+            if coasting is None:
+                return _full((n, 3), -1, np.intp), False
+            none = [(-1, -1, -1)] * n
+            _coast_rows([-1] * n, none, hl, coasting.tolist())
+            return np.array(none, dtype=np.intp).reshape(n, 3), False
         ratio = float(
             self.params.extra.get("e1_hold_ratio", EXTRA_DEFAULTS["e1_hold_ratio"])
         )  # as _hold_passage
-        hl = held.tolist()
         chl, pick = _hold_rows(cr, chl, pr, sl, going_on.tolist(), hl, ratio)
-        if co is not None:  # as _e1_arrays
-            for i, c in enumerate(co):
-                if c and not (hl[i][0] == avs.KIND_GAP and list(pick[i]) == hl[i]):
-                    chl[i] = -1
-                    pick[i] = tuple(hl[i])
+        if coasting is not None:
+            _coast_rows(chl, pick, hl, coasting.tolist())
         e1_pick = np.array(pick, dtype=np.intp).reshape(n, 3)
         if max(chl) < 0:
             return e1_pick, False

@@ -11,6 +11,8 @@ from core_reference import attraction_gradient_ref, bump_ref, phi_ref
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from guidance.core import avoidance_strategy as avs
+from guidance.core import formation_law as fl
 from guidance.core.formation_law import (
     GuidanceLaw,
     consensus_term,
@@ -301,26 +303,25 @@ def test_slot_within_r_goal_of_the_full_turn_is_turned_into() -> None:
     assert out.setpoint.heading_rad[0] > psi[0] + 0.05  # turning left, toward the slot
 
 
-def _hold(cand, chosen: int, side: int, held: list[int]) -> tuple[int, list[int]]:
-    from guidance.core.formation_law import _hold_passage
-    from guidance.core.params import LawParams
+@pytest.fixture(params=["lists", "arrays"])
+def fleet_path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Run a test on the law's small-fleet list path and on its vectorised path."""
+    if request.param == "arrays":
+        monkeypatch.setattr(fl, "_SMALL_FLEET_N", -1)
+    return str(request.param)
 
-    out, pick = _hold_passage(
+
+def _hold(cand, chosen: int, side: int, held: list[int]) -> tuple[int, list[int]]:
+    out, pick = fl._hold_passage(
         cand, np.array([chosen], dtype=np.intp), np.zeros(1), np.array([side], dtype=np.intp),
         np.ones(1, dtype=bool), np.array([held], dtype=np.intp), LawParams(),
     )  # fmt: skip
     return int(out[0]), pick[0].tolist()
 
 
-@pytest.mark.parametrize("small", [True, False], ids=["lists", "arrays"])
 def test_a_held_open_sector_is_the_same_passage_only_with_the_same_obstacle_at_its_edge(
-    small: bool, monkeypatch: pytest.MonkeyPatch
+    fleet_path: str,
 ) -> None:
-    from guidance.core import avoidance_strategy as avs
-    from guidance.core import formation_law as fl
-
-    if not small:
-        monkeypatch.setattr(fl, "_SMALL_FLEET_N", -1)
 
     def rows(edge_right: int) -> avs.Candidates:
         # row 0: open on the right (bounded by edge_right), row 1: open on the left, better
@@ -337,16 +338,7 @@ def test_a_held_open_sector_is_the_same_passage_only_with_the_same_obstacle_at_i
     assert _hold(rows(1), 1, 0, held) == (1, [avs.KIND_OPEN, 1, 0])
 
 
-@pytest.mark.parametrize("small", [True, False], ids=["lists", "arrays"])
-def test_a_held_gap_is_kept_when_it_drifts_off_the_latched_side(
-    small: bool, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    from guidance.core import avoidance_strategy as avs
-    from guidance.core import formation_law as fl
-
-    if not small:
-        monkeypatch.setattr(fl, "_SMALL_FLEET_N", -1)
-
+def test_a_held_gap_is_kept_when_it_drifts_off_the_latched_side(fleet_path: str) -> None:
     # the gap (0, 1) now 30 deg left of the reference, the latch on the right: it is the
     # passage the aircraft flies (no flip round an obstacle), so it is held
     cand = avs.Candidates(
@@ -358,15 +350,7 @@ def test_a_held_gap_is_kept_when_it_drifts_off_the_latched_side(
     assert _hold(cand, 1, -1, [avs.KIND_GAP, 0, 1]) == (0, [avs.KIND_GAP, 0, 1])
 
 
-@pytest.mark.parametrize("small", [True, False], ids=["lists", "arrays"])
-def test_a_held_gap_is_not_given_up_to_fly_round_one_of_its_own_walls(
-    small: bool, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    from guidance.core import avoidance_strategy as avs
-    from guidance.core import formation_law as fl
-
-    if not small:
-        monkeypatch.setattr(fl, "_SMALL_FLEET_N", -1)
+def test_a_held_gap_is_not_given_up_to_fly_round_one_of_its_own_walls(fleet_path: str) -> None:
 
     def rows(edge: int) -> avs.Candidates:
         # row 0: the gap (0, 1), row 1: an open sector beyond obstacle `edge`, far better
@@ -389,7 +373,6 @@ def test_a_held_gap_is_not_given_up_to_fly_round_one_of_its_own_walls(
 @pytest.mark.parametrize("small", [True, False], ids=["lists", "arrays"])
 @pytest.mark.parametrize("field", ["one obstacle", "gap"])
 def test_a_coasting_aircraft_flies_on_through_its_held_gap_only(field: str, small: bool) -> None:
-    from guidance.core import avoidance_strategy as avs
     from guidance.core.light_transmission import near_pairs
 
     law = make_law()
