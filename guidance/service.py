@@ -261,6 +261,8 @@ class Law:
             tau_speed_s=config.tau_speed_s,
             inner_dt_s=config.inner_dt_s if config.inner_dt_s is not None else sc.physics_dt_s,
             altitude_m=sc.altitude_m,
+            # station keeping: an aircraft at its slot stays under the law (core docstring)
+            keep_arrived=config.on_arrival == "station_keep",
         )
         self.state: Any = self.impl.initial_state(q0, t0)
         self.q_gamma = np.asarray(self.state.gamma_anchor, dtype=np.float64)
@@ -283,11 +285,6 @@ class Law:
     def restart(self, q: FloatArray, t: float) -> None:
         """A fresh law state from positions q at time t (after a pause)."""
         self.state = self.impl.initial_state(q, t)
-
-    def clear_arrivals(self) -> None:
-        """Forget the core's arrival latch (station keeping; see FormationService._tick)."""
-        n = self.state.arrived.shape[0]
-        self.state = replace(self.state, arrived=np.zeros(n, dtype=bool))
 
     def set_formation(self, formation: Formation, reset_arrival: bool) -> None:
         self.impl = self.impl.with_formation(formation)
@@ -1129,12 +1126,6 @@ class FormationService:
                         s.final_task = asyncio.create_task(
                             self._final_action_ok(s, c), name=f"arrived-{s.cfg.id}"
                         )
-            if self.config.on_arrival == "station_keep" and arrived.any():
-                # Station keeping until the whole formation is in: the core's arrival latch
-                # is cleared each tick, so inside r_goal it holds heading and speed and
-                # outside it steers the aircraft back, the inter-UAV repulsion acting both
-                # ways; the fleet is handed back together (`loiter_centres`) at the end.
-                self.law.clear_arrivals()
         self._contact_events(q, ok)
         self._record(q, psi, v, heading, speed)
         self._publish(q, psi, v)

@@ -12,7 +12,8 @@ re-anchors at its current position toward a new target); mark a lost aircraft wi
 `active[i] = False` (it leaves the graph and the others re-form, see `reform_adjacency`);
 name a new leader with `promote_leader`. Arrived aircraft (D22) get no further commands
 (u = 0, setpoint = their current heading and speed): the offline runner freezes them,
-the service hands them to loiter.
+the service hands them to loiter; or, with `keep_arrived` (station keeping), they stay
+under the law and the others see them moving.
 
 Methods (spec section 0): `apf` (all k_p = 0 so w = 1; no Alg. 1 action, the stall
 detector only flags), `ltm-literal` (LTM weights + Alg. 1 boosting), `ltm-apf` (plus E1-E3).
@@ -1072,9 +1073,17 @@ class GuidanceLaw:
         tau_speed_s: float = 0.05,
         inner_dt_s: float | None = None,
         altitude_m: float = 50.0,
+        keep_arrived: bool = False,
     ) -> None:
         if not (math.isfinite(control_dt_s) and control_dt_s > 0.0):
             raise ValueError(f"GuidanceLaw: control_dt_s must be > 0, got {control_dt_s!r}")
+        # keep_arrived (station keeping, the service's default at the target): an arrived
+        # aircraft stays under the law and counts as moving for the others. D22 freezes it
+        # at its position, which the offline runner does; a fixed-wing cannot stop, and
+        # flown on its last heading while the others treated it as static (u = 0, E1's
+        # frozen obstacle, E4 at zero velocity) it met a neighbour circling its own slot
+        # 1.5 m away (the takeoff join over MAVLink: 5 contacts in 40 runs)
+        self.keep_arrived = bool(keep_arrived)
         self.formation = formation
         self.params = params
         self.limits = limits
@@ -1281,7 +1290,7 @@ class GuidanceLaw:
             arrival_t = np.where(new_arrival, t, state.arrival_t)
             for i in _nz(new_arrival) if np.count_nonzero(new_arrival) else ():
                 events.append(CoreEvent(int(i), "arrived"))
-        ctrl = act & ~arrived if np.count_nonzero(arrived) else act
+        ctrl = act & ~arrived if np.count_nonzero(arrived) and not self.keep_arrived else act
 
         c = np.cos(psi)
         s = np.sin(psi)
@@ -1401,7 +1410,7 @@ class GuidanceLaw:
             # (the paper's Gamma_o counts neighbours as obstacles); a late aircraft would
             # otherwise fly into a frozen one that sits on its straight line to its slot.
             e_pairs, e_centre, e_dlim, e_rav = pairs, centre, d_lim, r_av
-            frozen = _NO_INDEX if all_ctrl else _nz(arrived & act)
+            frozen = _NO_INDEX if all_ctrl else _nz(act & ~ctrl)  # (arrived & act, unless kept)
             fp = _NO_PAIRS
             if frozen.size and ci.size:
                 f_r = np.full(frozen.size, float(prm.extra.get("frozen_r_m", prm.d_coll_u_m)))

@@ -259,6 +259,41 @@ def test_arrival_freezes_commands_and_reports_once() -> None:
     assert not any(e.kind == "arrived" for e in out.events)
 
 
+def test_keep_arrived_keeps_an_arrived_aircraft_under_the_law() -> None:
+    # station keeping (the service at the target): aircraft 3 at its slot, so arrived, flies
+    # head-on at aircraft 1, 0.6 m ahead (the takeoff join over MAVLink: frozen on its last
+    # heading while the other circled its own slot, they met). Frozen (D22), it holds its
+    # heading; kept, it turns away, and its arrival is still reported once
+    g = FORMATION.goals
+    a = math.radians(30.0)
+    ahead = np.array([math.cos(a), math.sin(a)])
+    q = g.copy()
+    q[1] = g[3] + 0.6 * ahead
+    psi = np.zeros(5)
+    psi[3], psi[1] = a, a + math.pi
+    v = np.ones(5)
+    turns = {}
+    for keep in (False, True):
+        law = GuidanceLaw(
+            FORMATION,
+            replace(LawParams(), nav_mode=NavMode.STATIC),
+            Limits(),
+            Method.LTM_APF,
+            Plant.FW,
+            0.05,
+            keep_arrived=keep,
+        )
+        state = law.initial_state(q, 0.0)
+        state, out = law.tick(state, q, psi, v, Obstacles.none(), 0.0)
+        assert out.arrived[3]
+        assert [e.aircraft for e in out.events if e.kind == "arrived"].count(3) == 1
+        turns[keep] = float(fl.wrap(out.setpoint.heading_rad[3] - psi[3]))
+        state, out = law.tick(state, q, psi, v, Obstacles.none(), 0.05)
+        assert out.arrived[3] and not any(e.kind == "arrived" for e in out.events)
+    assert turns[False] == 0.0
+    assert abs(turns[True]) > math.radians(5.0)
+
+
 def test_d22_capture_detects_a_slot_inside_the_turn_circle() -> None:
     from guidance.core.formation_law import unreachable_by_turning
 
