@@ -36,6 +36,7 @@ from numpy.typing import NDArray
 # takes about 0.5 s wall, and done on the event loop at the first OFFBOARD acknowledgement
 # it stalled the setpoint stream for seconds of an accelerated vehicle's time, past PX4's
 # COM_OF_LOSS_T (the simulator in another process kept flying and fell back to Hold).
+from guidance.core import separation as sep
 from guidance.core.formation_law import GuidanceLaw, promote_leader
 from guidance.core.scenario import Formation, Obstacles, Scenario
 from guidance.errors import GuidanceError
@@ -212,6 +213,10 @@ class Slot:
 
 # a tick this late (wall s) first lets the loop read what arrived during the stall
 LATE_YIELD_S = 0.02
+# the fleet is handed back at a moment no two aircraft are about to meet (over this look-ahead,
+# vehicle s; `_clear_to_hand_back`), station keeping until then, at most HANDBACK_WAIT_S longer
+HANDBACK_CLEAR_S = 1.0
+HANDBACK_WAIT_S = 3.0
 
 
 @dataclass
@@ -841,10 +846,28 @@ class FormationService:
             if end is not None and ended is None:
                 # keep recording a moment after the last arrival: telemetry lags the truth
                 ended, end_t = end, self.t_s + self.config.record_after_s
-            if ended is not None and self.t_s >= end_t:
+            if ended is not None and self.t_s >= end_t and self._hand_back_now(ended, end_t):
                 return ended
             if self.law is not None and self.t_s >= duration:
                 return ended or "duration"
+
+    def _hand_back_now(self, ended: str, end_t: float) -> bool:
+        """Station keeping ends at a clear moment (or HANDBACK_WAIT_S after the record's end)."""
+        if ended != "arrived" or self.config.on_arrival != "station_keep":
+            return True
+        return self.t_s >= end_t + HANDBACK_WAIT_S or self._clear_to_hand_back()
+
+    def _clear_to_hand_back(self) -> bool:
+        """Whether the aircraft still flying keep the loiter spread's margin (2 d_coll + 0.2 m)
+        from each other over the next HANDBACK_CLEAR_S on their present velocities. Once handed
+        back nobody separates them: two station-keeping aircraft converging at 0.7 m were
+        handed back and flew into each other on the way to their circles (S1, lossy links)."""
+        q, psi, v, ok = self._fleet_arrays(time.monotonic(), count=False)
+        on = (Phase.FORMATION, Phase.ARRIVED)
+        idx = np.flatnonzero(np.array([s.phase in on for s in self.slots]) & ok)
+        p = np.stack((v[idx] * np.cos(psi[idx]), v[idx] * np.sin(psi[idx])), axis=1)
+        d = 2.0 * self.scenario.params.d_coll_u_m + 0.2
+        return sep.pairs_clear(q[idx], p, HANDBACK_CLEAR_S, d)
 
     def _fleet_arrays(
         self, wall: float, count: bool = True

@@ -42,7 +42,9 @@ def airframe_limits(scenario: Scenario) -> AirframeLimits:
     )
 
 
-def make_law(scenario: Scenario, airframe: AirframeLimits | None = None) -> GuidanceLaw:
+def make_law(
+    scenario: Scenario, airframe: AirframeLimits | None = None, *, keep_arrived: bool = False
+) -> GuidanceLaw:
     """The guidance law of a scenario, its setpoint lead matched to the simulated inner loop."""
     af = airframe or airframe_limits(scenario)
     return GuidanceLaw(
@@ -56,6 +58,7 @@ def make_law(scenario: Scenario, airframe: AirframeLimits | None = None) -> Guid
         tau_speed_s=af.tau_speed_s,
         inner_dt_s=scenario.physics_dt_s,
         altitude_m=scenario.altitude_m,
+        keep_arrived=keep_arrived,
     )
 
 
@@ -109,6 +112,7 @@ def simulate(
     obs_delay_ticks: int = 0,
     stall_rate_hz: float = 0.0,
     stall_max_s: float = 0.0,
+    station_keep: bool = False,
     progress: Callable[[float], None] | None = None,
 ) -> Trajectory:
     """Fly `scenario` in fast time, optionally with what the law sees degraded as on the wire.
@@ -125,6 +129,9 @@ def simulate(
     that in flight time at 3x accelerated time): stalls begin at that mean rate (per flight
     second), each lasting a uniform time up to stall_max_s, during which no control tick runs
     and every aircraft flies its last setpoint (an autopilot holds the last one it was sent).
+    station_keep flies an arrived aircraft on under the law until every aircraft has arrived
+    (the service's default at the target, GuidanceLaw keep_arrived) instead of freezing it
+    where it arrived (D22).
     The truth is what the trajectory records and the contacts are judged on. With every option
     0 the run is the plain one bit for bit; the same options and seed give the same run.
     """
@@ -142,7 +149,7 @@ def simulate(
     # the stalls have their own stream, so adding them leaves the noise draws as they were
     stall_rng = np.random.default_rng([seed, 1]) if stall_rate_hz > 0.0 else None
     af = airframe_limits(scenario)
-    law = make_law(scenario, af)
+    law = make_law(scenario, af, keep_arrived=station_keep)
     n = len(scenario.ids)
     control_dt = 1.0 / scenario.control_rate_hz
     substeps = max(1, round(control_dt / scenario.physics_dt_s))
@@ -203,12 +210,16 @@ def simulate(
                 events.append(FlightEvent(t, ev.aircraft, ev.kind, ev.detail))
         assert out is not None
         flying = ~out.arrived
+        if not np.any(flying) or k == ticks - 1:
+            moving = flying
+        else:
+            moving = np.ones(n, dtype=bool) if station_keep else flying
         t_s[k] = t
         q_s[k] = plant.q
         psi_s[k] = plant.psi
         v_s[k] = plant.v
-        hdg_s[k] = np.where(flying, out.setpoint.heading_rad, np.nan)
-        spd_s[k] = np.where(flying, out.setpoint.speed_m_s, np.nan)
+        hdg_s[k] = np.where(moving, out.setpoint.heading_rad, np.nan)
+        spd_s[k] = np.where(moving, out.setpoint.speed_m_s, np.nan)
         gam_s[k] = out.diagnostics.q_gamma
         if progress is not None:
             progress(min(1.0, t / scenario.duration_s))
@@ -227,7 +238,7 @@ def simulate(
                 af,
                 dt,
                 substeps,
-                active=flying,
+                active=moving,
             )
             continue
         for _ in range(substeps):
@@ -239,10 +250,10 @@ def simulate(
                     out.setpoint.altitude_m,
                     af,
                     dt,
-                    active=flying,
+                    active=moving,
                 )
             else:
-                plant = di_step(plant, out.u, af, dt, active=flying)
+                plant = di_step(plant, out.u, af, dt, active=moving)
             if not check:
                 continue
             hit = contacts(plant.q, world, d_coll)

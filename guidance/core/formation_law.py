@@ -300,7 +300,10 @@ def fw_command(
     n_psi = (u[:, 1] * c - u[:, 0] * s) / v_eff
     n_v, n_psi = saturate(n_v, n_psi, v_eff, lim)
     if gamma_stopped:
-        straight = ctrl & ~episode & ~repelled
+        # (not while separating from another aircraft, E4 or inside eq 10's domain: flying
+        # straight then overrode the push away, and two aircraft station keeping at
+        # neighbouring slots met head-on, each holding its heading, S1 over lossy links)
+        straight = ctrl & ~episode & ~repelled & ~separating
         bare = unreachable_by_turning(q, psi, v_eff, goals, lim, (c, s))
         if capture_r_m > 0.0:
             # robustness extension (ltm-apf): where E5 will pursue (below), arrival is
@@ -556,8 +559,10 @@ def _fw_command_small(
     n = len(psl)
     if gamma_stopped:
         free = [
-            a and not b and not r
-            for a, b, r in zip(ctl, episode.tolist(), repelled.tolist(), strict=True)
+            a and not b and not r and not sp
+            for a, b, r, sp in zip(
+                ctl, episode.tolist(), repelled.tolist(), separating.tolist(), strict=True
+            )
         ]
         ql, gl = q.tolist(), goals.tolist()
     off = None

@@ -170,3 +170,15 @@ def separation_accel_sided(
     out[k, 0] = mag * nx
     out[k, 1] = mag * ny
     return out, side_out
+
+
+def pairs_clear(q: FloatArray, p: FloatArray, horizon_s: float, d_m: float) -> bool:
+    """Whether every pair of the (N, 2) positions q, velocities p stays d_m apart over the
+    next horizon_s of straight flight (`cpa`): the moment to hand a fleet to the autopilots'
+    loiters, which separate nobody (guidance.service, station keeping)."""
+    n = q.shape[0]
+    if n < 2:
+        return True
+    i, j = np.triu_indices(n, 1)
+    _, m = cpa(q[i] - q[j], p[i] - p[j], horizon_s)
+    return bool(np.all(m[:, 0] ** 2 + m[:, 1] ** 2 >= d_m * d_m))

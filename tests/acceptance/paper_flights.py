@@ -88,6 +88,15 @@ NOISE_SETTINGS: dict[str, dict[str, Any]] = {
         "stall_rate_hz": 0.5,
         "stall_max_s": 0.075,
     },
+    # slipped, and station keeping at the slots until all are in (the service's default at
+    # the target: arrived aircraft fly on under the law instead of freezing where they are)
+    "kept": {
+        "position_noise_m": 0.02,
+        "heading_noise_rad": math.radians(1.0),
+        "stall_rate_hz": 0.5,
+        "stall_max_s": 0.075,
+        "station_keep": True,
+    },
 }
 
 # (case, mission, plant, navigation) of every ltm-apf line of spec section 6

@@ -259,6 +259,31 @@ def test_arrival_freezes_commands_and_reports_once() -> None:
     assert not any(e.kind == "arrived" for e in out.events)
 
 
+def test_d22_fly_straight_gives_way_to_the_separation_from_another_aircraft() -> None:
+    # aircraft 3 circling its slot 0.55 m away tangentially (the slot inside its turn circle:
+    # D22 flies it straight, test_slot_orbit_is_broken_by_flying_straight) with aircraft 1
+    # 0.6 m dead ahead, head-on: it turns (the inter-UAV push) instead of holding its
+    # heading into the other, as two aircraft at neighbouring slots did over MAVLink
+    g = FORMATION.goals
+    q = g.copy()
+    q[3] = g[3] + np.array([0.55, 0.0])
+    psi = np.zeros(5)
+    psi[3] = math.pi / 2
+    q[1] = q[3] + np.array([0.0, 0.6])
+    psi[1] = -math.pi / 2
+    for r_goal in (0.2, 0.5):
+        law = make_law(nav_mode=NavMode.STATIC, r_goal_m=r_goal)
+        state = law.initial_state(q, 0.0)
+        _, out = law.tick(state, q, psi, np.ones(5), Obstacles.none(), 0.0)
+        assert not out.arrived[3] and not out.arrived[1]
+        assert abs(float(fl.wrap(out.setpoint.heading_rad[3] - psi[3]))) > math.radians(5.0)
+    # alone, the same aircraft flies straight (D22)
+    q[1] = g[1]
+    law = make_law(nav_mode=NavMode.STATIC, r_goal_m=0.2)
+    _, out = law.tick(law.initial_state(q, 0.0), q, psi, np.ones(5), Obstacles.none(), 0.0)
+    assert out.setpoint.heading_rad[3] == pytest.approx(psi[3])
+
+
 def test_keep_arrived_keeps_an_arrived_aircraft_under_the_law() -> None:
     # station keeping (the service at the target): aircraft 3 at its slot, so arrived, flies
     # head-on at aircraft 1, 0.6 m ahead (the takeoff join over MAVLink: frozen on its last

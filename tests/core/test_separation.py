@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from guidance.core.formation_law import GuidanceLaw
 from guidance.core.params import LawParams, Limits, Method, NavMode, Plant
 from guidance.core.scenario import Formation, Obstacles, Scenario, StartState
-from guidance.core.separation import cpa, separation_accel
+from guidance.core.separation import cpa, pairs_clear, separation_accel
 from guidance.metrics import compute_metrics
 from guidance.mission import load_mission
 from guidance.simulate import simulate
@@ -225,3 +225,20 @@ def test_e1_keeps_its_side_when_the_flip_cannot_be_flown() -> None:
     assert kept >= LawParams().m_s_m  # the limit safety distance holds [0.46]
     assert field_clearance(False) < kept  # and the side rule is what keeps it [0.09]
     assert field_clearance(True, hold=True) >= LawParams().m_s_m  # the default law [0.30]
+
+
+def test_pairs_clear_judges_the_next_seconds_of_straight_flight() -> None:
+    # the hand-back check: two aircraft 0.7 m apart converging at 1.4 m/s meet within the
+    # second (the S1 hand-back that ended in a contact); apart, parallel or diverging, clear
+    q = np.array([[0.0, 0.0], [0.7, 0.0]])
+    towards = np.array([[0.7, 0.0], [-0.7, 0.0]])
+    assert not pairs_clear(q, towards, 1.0, 0.6)
+    assert pairs_clear(q, -towards, 1.0, 0.6)  # diverging
+    assert pairs_clear(q, towards, 0.05, 0.6)  # not within this horizon (0.63 m at 0.05 s)
+    parallel = np.array([[0.0, 1.0], [0.0, 1.0]])
+    assert pairs_clear(q, parallel, 1.0, 0.6) and not pairs_clear(q, parallel, 1.0, 0.8)
+    # the third aircraft on a collision course with the first decides it for the fleet
+    q3 = np.array([[0.0, 0.0], [5.0, 0.0], [0.0, 2.0]])
+    p3 = np.array([[0.0, 1.0], [0.0, 1.0], [0.0, -1.0]])
+    assert not pairs_clear(q3, p3, 1.0, 0.6) and pairs_clear(q3, p3, 0.5, 0.6)
+    assert pairs_clear(q[:1], towards[:1], 1.0, 0.6)

@@ -215,3 +215,79 @@ def test_law_clock_moves_on_to_a_release_after_the_first_tick() -> None:
         feed(k, 2150, 2.5 * (2.150 - t0 - 0.09))
     svc._late_release()
     assert svc.t0_vehicle_s == pytest.approx(t0 + 0.09, abs=0.006)
+
+
+def test_fleet_is_handed_back_at_a_moment_no_two_aircraft_are_about_to_meet() -> None:
+    """Station keeping ends at a clear moment: two aircraft 0.7 m apart closing at 1.4 m/s
+    were once handed back so and flew into each other on the way to their loiter circles
+    (S1 over lossy links); the hand-back waits for them to part, HANDBACK_WAIT_S at most."""
+    import time
+    from dataclasses import replace
+    from pathlib import Path
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from guidance.events import Phase
+    from guidance.mavlink.vehicle import VehicleProxy
+    from guidance.mission import load_mission
+    from guidance.service import HANDBACK_WAIT_S, FormationService, ServiceConfig, Slot
+
+    root = Path(__file__).resolve().parents[2]
+    base = ServiceConfig.from_mission(load_mission(root / "missions/paper-fig7-formation.yaml"))
+    assert base.on_arrival == "station_keep"  # the default
+    enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    dec = mavlink.MAVLink(None)
+
+    def service(on_arrival: str) -> tuple[FormationService, list[object]]:
+        svc = FormationService(replace(base, on_arrival=on_arrival))
+        handlers: list[object] = []
+
+        class Wire:
+            def add_handler(self, system_id: int, handler: object) -> None:
+                handlers.append(handler)
+
+            def send(self, msg: object, system_id: int | None = None) -> None:
+                pass
+
+        for k, a in enumerate(base.aircraft):
+            proxy = VehicleProxy(Wire(), a.system_id)  # type: ignore[arg-type]
+            svc.slots.append(Slot(k, a, proxy, phase=Phase.ARRIVED))
+        return svc, handlers
+
+    def feed(svc: FormationService, handlers: list[object], closing: bool, tb: int) -> None:
+        # uav1 and uav2 0.7 m apart on an east-west line; the rest 3 m apart, flying north
+        east = [0.0, 0.7, 10.0, 13.0, 16.0]
+        ve = [0.7, -0.7, 0.0, 0.0, 0.0] if closing else [-0.7, 0.7, 0.0, 0.0, 0.0]
+        vn = [0.0, 0.0, 1.0, 1.0, 1.0]
+        for k, h in enumerate(handlers):
+            lat, lon = svc.frame.to_geodetic(east[k], 0.0)
+            msg = mavlink.MAVLink_global_position_int_message(
+                tb,
+                round(float(lat) * 1e7),
+                round(float(lon) * 1e7),
+                538_000,
+                50_000,
+                round(vn[k] * 100),
+                round(ve[k] * 100),
+                0,
+                0,
+            )
+            (m,) = dec.parse_buffer(msg.pack(enc))
+            h(m)  # type: ignore[operator]
+
+    svc, handlers = service("station_keep")
+    feed(svc, handlers, closing=True, tb=2000)
+    svc._fleet_arrays(time.monotonic(), count=False)
+    svc.t_s = 10.0
+    assert not svc._hand_back_now("arrived", end_t=10.0)
+    assert svc._hand_back_now("duration", end_t=10.0)  # not an arrival: no waiting
+    svc.t_s = 10.0 + HANDBACK_WAIT_S
+    assert svc._hand_back_now("arrived", end_t=10.0)  # waited long enough
+    svc.t_s = 10.0
+    feed(svc, handlers, closing=False, tb=2050)  # parting
+    assert svc._hand_back_now("arrived", end_t=10.0)
+    # aircraft handed to their loiters one by one on arrival: nothing to wait for
+    svc, handlers = service("loiter")
+    feed(svc, handlers, closing=True, tb=2000)
+    svc.t_s = 10.0
+    assert svc._hand_back_now("arrived", end_t=10.0)
