@@ -11,6 +11,7 @@ the outcome of a paper mission must not depend on centimetre-level noise. The wi
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from paper_flights import LTM_CASES, NOISE_SETTINGS, acceptance_failures, fly_noisy
 
@@ -67,3 +68,24 @@ def test_noise_changes_what_the_law_sees_and_the_seed_fixes_it() -> None:
     assert a.trajectory.q.shape != clean.trajectory.q.shape or (
         abs(a.trajectory.q - clean.trajectory.q).max() > 1e-3
     )
+
+
+def test_station_keeping_flies_arrived_aircraft_on_until_all_are_in() -> None:
+    # simulate(station_keep=True), the service's default at the target: an arrived aircraft
+    # flies on under the law; by default (D22) it is frozen where it arrived
+    _, mission, plant, nav = LTM_CASES[2]  # S1
+    frozen = fly_noisy(mission, plant, nav, 0)
+    kept = fly_noisy(mission, plant, nav, 0, station_keep=True)
+    for run in (frozen, kept):
+        t_arr = run.trajectory.arrival_t
+        assert np.all(np.isfinite(t_arr))  # everyone in, and the run ends when all are
+        assert run.trajectory.t[-1] == pytest.approx(np.max(t_arr), abs=0.051)
+    first = int(np.argmin(kept.trajectory.arrival_t))
+    for run, moves in ((frozen, False), (kept, True)):
+        tr = run.trajectory
+        after = tr.t >= tr.arrival_t[first] + 0.05
+        path = np.hypot(*np.diff(tr.q[after, first], axis=0).T).sum()
+        assert bool(path > 0.5) is moves, (moves, path)
+        # the station keeping aircraft is under the law: its commands are recorded
+        assert bool(np.isfinite(tr.heading_cmd[after, first][:-1]).all()) is moves
+    assert kept.metrics["collisions"] == 0
