@@ -199,6 +199,7 @@ class Slot:
     stale_ticks: int = 0
     lost_count: int = 0
     heading_cmd: float = math.nan
+    cmd_tick: int = -1  # the tick that sent heading_cmd
     speed_cmd: float = math.nan
     task: asyncio.Task[None] | None = None  # its start-up step (`_all`)
     rejoin: asyncio.Task[None] | None = None  # a re-entry (link back, resume): one at a time
@@ -921,6 +922,17 @@ class FormationService:
         gs = np.hypot(ve, vn)
         chi = np.arctan2(vn, ve)
         dchi = w * age
+        # ... but not past the heading it was last sent (the tick before this one): its
+        # inner loop turns it toward that setpoint and stops there. Across 0.1-0.2 s of
+        # latency the constant-rate arc of an aircraft reversing its turn was predicted 40-70
+        # deg off; the law's answer to that made it reverse again, a limit cycle at the full
+        # turn rate that flew it into o2 (S1, 50 +- 20 ms each way, 10 % loss)
+        for s in self.slots:
+            i = s.index
+            if ok[i] and s.cmd_tick == self.tick_no - 1 and math.isfinite(s.heading_cmd):
+                err = math.remainder(s.heading_cmd - psi[i], 2.0 * math.pi)
+                dchi[i] = min(max(dchi[i], min(0.0, err)), max(0.0, err))
+        w = np.where(age > 0.0, dchi / np.maximum(age, 1e-9), w)
         small = np.abs(dchi) < 1e-6
         safe_w = np.where(small, 1.0, w)
         dx = np.where(small, ve * age, gs / safe_w * (np.sin(chi + dchi) - np.sin(chi)))
@@ -1123,6 +1135,7 @@ class FormationService:
                     heading[i] = speed[i] = np.nan
                     continue
                 s.heading_cmd, s.speed_cmd = float(heading[i]), float(speed[i])
+                s.cmd_tick = self.tick_no
                 try:
                     s.proxy.send_setpoint(
                         s.heading_cmd, s.speed_cmd, alt, (float(lat_p[i]), float(lon_p[i]))

@@ -91,10 +91,21 @@ class _ContactGate:
 
 
 def dead_reckon(
-    q: np.ndarray, psi: np.ndarray, v: np.ndarray, rate: np.ndarray, age_s: float
+    q: np.ndarray,
+    psi: np.ndarray,
+    v: np.ndarray,
+    rate: np.ndarray,
+    age_s: float,
+    toward: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """q, psi predicted age_s ahead along the arc of constant course rate (the service's way)."""
+    """q, psi predicted age_s ahead along the arc of constant course rate, not past the
+    heading `toward` (the setpoint last sent, where the inner loop stops turning), as the
+    service predicts (guidance/service.py _fleet_arrays)."""
     dchi = rate * age_s
+    if toward is not None:
+        err = np.angle(np.exp(1j * (toward - psi)))
+        dchi = np.minimum(np.maximum(dchi, np.minimum(err, 0.0)), np.maximum(err, 0.0))
+        rate = dchi / age_s if age_s > 0.0 else rate
     small = np.abs(dchi) < 1e-6
     safe = np.where(small, 1.0, rate)
     c, s = np.cos(psi), np.sin(psi)
@@ -121,7 +132,8 @@ def simulate(
     position_noise_m adds seeded Gaussian noise to every observed position (the wire carries
     lat/lon in 1e-7 deg, about 1 cm), heading_noise_rad to every observed heading (course over
     ground from cm/s velocities), and obs_delay_ticks hands the law the state of that many
-    control ticks ago predicted to now along its arc, with the course rate of the tick before
+    control ticks ago predicted to now along its arc (not past the heading last sent), with
+    the course rate of the tick before
     it (the service's dead reckoning of a sample's age, guidance/service.py _fleet_arrays):
     the law then sees the prediction's error, which is largest when a turn starts or ends.
     stall_rate_hz / stall_max_s model a stall of the ground station's host (a loaded or
@@ -199,7 +211,8 @@ def simulate(
             if at >= 1:
                 rate = np.angle(np.exp(1j * (seen_psi - past[at - 1][1]))) / control_dt
             age = (len(past) - 1 - at) * control_dt
-            seen, seen_psi = dead_reckon(seen, seen_psi, seen_v, rate, age)
+            sent = out.setpoint.heading_rad if out is not None and age > 0.0 else None
+            seen, seen_psi = dead_reckon(seen, seen_psi, seen_v, rate, age, sent)
         if position_noise_m > 0.0:
             seen = seen + rng.normal(0.0, position_noise_m, size=seen.shape)
         if heading_noise_rad > 0.0:

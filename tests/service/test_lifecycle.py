@@ -291,3 +291,79 @@ def test_fleet_is_handed_back_at_a_moment_no_two_aircraft_are_about_to_meet() ->
     feed(svc, handlers, closing=True, tb=2000)
     svc.t_s = 10.0
     assert svc._hand_back_now("arrived", end_t=10.0)
+
+
+def test_a_sample_is_predicted_along_its_turn_but_not_past_the_heading_last_sent() -> None:
+    """The sample's age plus the round trip is predicted along its arc (constant course
+    rate), up to the heading the aircraft was sent the tick before, where its inner loop
+    stops turning: across 0.1-0.2 s of latency an aircraft reversing its turn was predicted
+    40-70 deg off, and the law's answer flew it into a limit cycle (S1, lossy links)."""
+    import math
+    import time
+    from pathlib import Path
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from guidance.events import Phase
+    from guidance.mavlink.vehicle import VehicleProxy
+    from guidance.mission import load_mission
+    from guidance.service import FormationService, ServiceConfig, Slot
+
+    root = Path(__file__).resolve().parents[2]
+    cfg = ServiceConfig.from_mission(load_mission(root / "missions/paper-fig7-formation.yaml"))
+    svc = FormationService(cfg)
+    enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    dec = mavlink.MAVLink(None)
+    handlers = []
+
+    class Wire:
+        def add_handler(self, system_id: int, handler: object) -> None:
+            handlers.append(handler)
+
+        def send(self, msg: object, system_id: int | None = None) -> None:
+            pass
+
+    for k, a in enumerate(cfg.aircraft):
+        proxy = VehicleProxy(Wire(), a.system_id)  # type: ignore[arg-type]
+        svc.slots.append(Slot(k, a, proxy, phase=Phase.FORMATION))
+        svc.slots[k].rtt_s = 0.2  # vehicle seconds, as over the lossy links
+
+    def feed(tb: int, x: float, y: float, course: float) -> None:  # at 3 m/s, ENU course
+        lat, lon = svc.frame.to_geodetic(x, y)
+        ve, vn = 3.0 * math.cos(course), 3.0 * math.sin(course)
+        for h in handlers:
+            msg = mavlink.MAVLink_global_position_int_message(
+                tb,
+                round(float(lat) * 1e7),
+                round(float(lon) * 1e7),
+                538_000,
+                50_000,
+                round(vn * 100),
+                round(ve * 100),
+                0,
+                0,
+            )
+            (m,) = dec.parse_buffer(msg.pack(enc))
+            h(m)  # type: ignore[operator]
+
+    x = y = 0.0
+    for k in range(5):  # turning left at 2 rad/s
+        feed(2000 + 25 * k, x, y, 0.05 * k)
+        x, y = x + 0.075 * math.cos(0.05 * k), y + 0.075 * math.sin(0.05 * k)
+    wall = time.monotonic()
+    svc.tick_no = 7
+    _, psi_free, _, ok = svc._fleet_arrays(wall, count=False)
+    assert ok.all()
+    last = 0.05 * 4
+    # predicted on along the turn: 2 rad/s for ~0.2 s
+    assert all(0.25 < float(p) - last < 0.6 for p in psi_free), psi_free
+    # sent 0.1 rad further left the tick before: predicted up to it, not past
+    svc.slots[0].heading_cmd, svc.slots[0].cmd_tick = last + 0.1, 6
+    # sent a heading to its right: its turn reverses, so not predicted on to the left
+    svc.slots[1].heading_cmd, svc.slots[1].cmd_tick = last - 0.3, 6
+    # a setpoint older than the tick before says nothing about now
+    svc.slots[2].heading_cmd, svc.slots[2].cmd_tick = last - 0.3, 5
+    _, psi, _, _ = svc._fleet_arrays(wall, count=False)
+    assert float(psi[0]) == pytest.approx(last + 0.1, abs=0.01)
+    assert float(psi[1]) == pytest.approx(last, abs=0.01)
+    assert float(psi[2]) == pytest.approx(float(psi_free[2]), abs=1e-9)
