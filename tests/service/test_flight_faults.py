@@ -27,15 +27,13 @@ async def wait_for(cond: Any, timeout_s: float = 60.0, step_s: float = 0.02) -> 
         await asyncio.sleep(step_s)
 
 
-# (issue 4: an aircraft-aircraft contact in about one run in four, the law's route choices
-# flipping on cm-level observation noise; 19 of 19 runs without since the core's noise
-# robustness work and the service's start and release fixes)
-# Known defect (issue 4, open): since the E1 passage rules of 2026-12-12 an aircraft-aircraft
-# or obstacle contact again: 2 runs in 12 before the simulator's clock slipped with host
-# pauses (once uav4 with o3), 3 in 41 since (once uav1 with uav5, once uav1 with uav3 in the
-# loiter after arrival, once not recorded): E4 against 50 +- 20 ms of latency is the lead.
-# It still flies and asserts everything; it does not gate the build.
-@pytest.mark.xfail(strict=False, reason="issue 4: a contact under loss + latency, ~1 run in 14")
+# A contact in 3 runs of 41 until 2026-12-12 (19 of 19 clean before the day's E1 rules); in
+# the 60 runs recorded then: at the target (aircraft station keeping, frozen on their last
+# heading or flying straight by D22 into a neighbour; the fleet handed back while two
+# converged) and twice mid-flight (an aircraft in a limit cycle at the full turn rate into an
+# obstacle: its reversing turn predicted on across the latency). With core keep_arrived,
+# D22 giving way to E4, the clear-moment hand-back and the prediction not past the heading
+# last sent: 30 of 30 clean, c_min 0.42-0.72 m, s_min 0.36-0.94 m.
 async def test_lossy_late_links_obstacle_mission_completes_without_collision(fly: Any) -> None:
     """S1 with 10 % loss and 50 +- 20 ms latency (simulated time) on every link, both ways."""
     seen: dict[str, Any] = {}
@@ -52,8 +50,12 @@ async def test_lossy_late_links_obstacle_mission_completes_without_collision(fly
     assert flight.result.reason == "arrived", flight.result.phases
     assert m is not None and m["collisions"] == 0, m["contacts"]
     assert flight.sim_collisions == []
-    assert m["min_clearance_m"] > 0.0  # (the issue asks for no collision; m_s is not held
-    # under these faults: measured c_min 0.18-0.56 m against 0.25)
+    # the issue asks for no collision; the safety margin m_s holds too (c_min >= 0.42 m in
+    # the 30 runs measured)
+    assert m["min_clearance_m"] >= flight.config.scenario.params.m_s_m, m[
+        "min_clearance_per_aircraft_m"
+    ]
+    assert m["min_separation_m"] >= flight.config.scenario.params.d_coll_u_m
     # the faults were really there: about 10 % of what was offered was dropped, judged over
     # the fleet per direction (one link's ~125 inbound datagrams by 3 s give a binomial
     # spread too wide for a per-link bound: 5 of 125 happens; the simulator's own tests

@@ -67,31 +67,19 @@ CASES = {
     "S6": ("paper-fig13-multi-obstacle.yaml", {"arrive_by": 15.0, "c_min": M_S, "s_min": D_COLL}),
 }
 
-# Known defect (issue 4, open): four cases pass in most runs but not all. They still fly and
-# assert everything on every run (the report shows XFAIL / XPASS); they do not gate the build.
-# The cause measured on the build VM: host pauses of 20-100 ms (an idle sleep loop sees
-# ~1.6 a second, on both vCPUs at once). Until d52e2ba the simulator caught each pause up,
-# every aircraft flying it on its last setpoint (3x that in flight time here; guidance.
-# simulate's stall model reproduces those failures offline: bench_robustness, "stalls");
-# since, its clock slips with the host. Rates measured 2026-12-12 since d52e2ba and the E6
-# heading guard (b7f6260):
-# - S4-ardupilot, 1 run in 20 (2 in 46 since d52e2ba): a follower round the other side of
-#   an obstacle, e_F(8 s) 8 m against 0.5 m; once before the guard, two followers meeting in
-#   the gap and touching its walls.
-# - S6-px4, 0 runs in 28 with the guard (2 in 8 before it: clearance 0.16-0.24 m).
-# - S4-px4, 0 runs in 38; S1-px4, 0 in 25 (they failed 2 in 10 and 1 in 15 before
-#   d52e2ba). Kept marked until a longer series.
-FLAKY_ONLINE = pytest.mark.xfail(
-    strict=False,
-    reason="issue 4: S1-px4, S4, S6-px4 not yet robust over MAVLink (see UNSTABLE's comment)",
-)
-UNSTABLE = {("S1", "px4"), ("S4", "px4"), ("S4", "ardupilot"), ("S6", "px4")}
+# Four of these cases were marked flaky (non-strict xfail) until 2026-12-12. Causes found:
+# host pauses of 20-100 ms, flown through by the simulator on stale setpoints (its clock now
+# slips with the host, d52e2ba), E1's passage choices (the day's E1 rules), headings into
+# obstacles too near to turn from (the E6 guard), and, at the target, aircraft frozen on
+# their last heading while station keeping (core keep_arrived). Measured since d52e2ba, in
+# loops of the same flights: S1-px4 50 of 50, S4-px4 53 of 53, S4-ardupilot 94 of 96 (the
+# last 65 all), S6-px4 57 of 58 (the one: the leader in at 16.5 s against 15 s, circling
+# with a station-keeping follower, before D22's fly-straight gave way to E4).
 PARAMS = [
     pytest.param(
         sid,
         flavour,
         id=f"{sid}-{flavour}",
-        marks=[FLAKY_ONLINE] if (sid, flavour) in UNSTABLE else [],
     )
     for sid in CASES
     for flavour in ("px4", "ardupilot")

@@ -13,13 +13,10 @@ from guidance.events import EventKind, Phase
 pytestmark = pytest.mark.slow
 
 
-# (issue 4: once in five runs an aircraft-aircraft contact after the takeoff; not seen in
-# 26 runs of both flavours since the law's start and release fixes of the service)
-# Known defect (issue 4): a 2-D aircraft contact during the climb-out and join, once in ~25
-# runs (16/16 and 10/10 before; once again in a fresh-clone run at 477e752). It still flies
-# and asserts everything; it does not gate until the join is made robust. Since the
-# simulator's clock slips with host pauses (d52e2ba): 0 contacts in 14 runs of each flavour.
-@pytest.mark.xfail(strict=False, reason="issue 4: a 2-D contact in the join, about 1 run in 25")
+# A 2-D aircraft contact in the join after the climb, 6 runs in 25 (PX4) until 2026-12-12: at
+# their slots aircraft flew on their last heading while the others took them for static
+# (D22's freeze); station keeping keeps them under the law (core keep_arrived): 0 in 70 (PX4)
+# and 0 in 15 (ArduPlane) since.
 @pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
 async def test_takeoff_then_formation(
     flavour: str, fly: Any, missions_dir: Path, tmp_path: Path
