@@ -1,13 +1,74 @@
-"""The service's lifecycle without a flight: bounded task ends, where the law's clock starts."""
+"""The service's lifecycle without a flight: bounded task ends, where the law's clock starts,
+how a sample is predicted, when the fleet is handed back."""
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
-from guidance.service import _end_task
+from guidance.events import Phase
+from guidance.mavlink.vehicle import VehicleProxy
+from guidance.mission import load_mission
+from guidance.service import (
+    HANDBACK_WAIT_S,
+    FormationService,
+    ServiceConfig,
+    Slot,
+    _end_task,
+)
+
+MISSIONS = Path(__file__).resolve().parents[2] / "missions"
+
+
+class FakeFleet:
+    """A FormationService whose aircraft's links are fakes: telemetry is handed to each
+    aircraft's VehicleProxy as decoded MAVLink, nothing is sent anywhere."""
+
+    def __init__(self, phase: Phase = Phase.FORMATION, **config: Any) -> None:
+        cfg = ServiceConfig.from_mission(load_mission(MISSIONS / "paper-fig7-formation.yaml"))
+        self.svc = FormationService(replace(cfg, **config) if config else cfg)
+        self.handlers: list[Any] = []
+        self.enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.dec = mavlink.MAVLink(None)
+        handlers = self.handlers
+
+        class Wire:
+            def add_handler(self, system_id: int, handler: object) -> None:
+                handlers.append(handler)
+
+            def send(self, msg: object, system_id: int | None = None) -> None:
+                pass
+
+        for k, a in enumerate(cfg.aircraft):
+            proxy = VehicleProxy(Wire(), a.system_id)  # type: ignore[arg-type]
+            self.svc.slots.append(Slot(k, a, proxy, phase=phase))
+
+    def position(
+        self, k: int, tb: int, x: float, y: float, ve: float = 0.0, vn: float = 2.5
+    ) -> None:
+        """GLOBAL_POSITION_INT of aircraft k at time_boot_ms tb: ENU x, y (m), ve, vn (m/s)."""
+        lat, lon = self.svc.frame.to_geodetic(x, y)
+        msg = mavlink.MAVLink_global_position_int_message(
+            tb,
+            round(float(lat) * 1e7),
+            round(float(lon) * 1e7),
+            538_000,
+            50_000,
+            round(vn * 100),
+            round(ve * 100),
+            0,
+            0,
+        )
+        (m,) = self.dec.parse_buffer(msg.pack(self.enc))
+        self.handlers[k](m)
 
 
 async def test_a_task_that_ignores_its_cancel_does_not_hold_up_the_end() -> None:
@@ -51,49 +112,15 @@ def test_law_clock_starts_at_the_release_of_aircraft_held_at_their_start() -> No
     Here they were released 0.19 s before the law's first tick (the setpoint streamed while
     their OFFBOARD acknowledgement was not yet read, then a stall): t = 0 goes back to the
     release, and the law starts from where they were held, not from where they are now."""
-    import math
-    import time
-    from pathlib import Path
-
-    from pymavlink.dialects.v20 import common as mavlink
-
-    from guidance.events import Phase
-    from guidance.mavlink.vehicle import VehicleProxy
-    from guidance.mission import load_mission
-    from guidance.service import FormationService, ServiceConfig, Slot
-
-    root = Path(__file__).resolve().parents[2]
-    cfg = ServiceConfig.from_mission(load_mission(root / "missions/paper-fig7-formation.yaml"))
-    svc = FormationService(cfg)
-
-    class Wire:
-        def add_handler(self, system_id: int, handler: object) -> None:
-            self.handler = handler
-
-        def send(self, msg: object, system_id: int | None = None) -> None:
-            pass
-
-    enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-    dec = mavlink.MAVLink(None)
-
-    def feed(w: Wire, tb: int, x: float, y: float) -> None:
-        lat, lon = svc.frame.to_geodetic(x, y)
-        msg = mavlink.MAVLink_global_position_int_message(
-            tb, round(float(lat) * 1e7), round(float(lon) * 1e7), 538_000, 50_000, 250, 0, 0, 0
-        )
-        (m,) = dec.parse_buffer(msg.pack(enc))
-        w.handler(m)  # type: ignore[attr-defined]
-
+    fleet = FakeFleet()
+    svc = fleet.svc
     start = svc.scenario.start.q
-    for k, a in enumerate(cfg.aircraft):
-        w = Wire()
-        proxy = VehicleProxy(w, a.system_id)  # type: ignore[arg-type]
-        svc.slots.append(Slot(k, a, proxy, phase=Phase.FORMATION))
+    for k in range(len(svc.slots)):
         x, y = float(start[k, 0]), float(start[k, 1])
         for tb in (2000, 2025, 2050):  # held: 2.5 m/s north reported, not moving
-            feed(w, tb, x, y)
+            fleet.position(k, tb, x, y)
         for tb in range(2075, 2251, 25):  # released at 2.060 s, flying north at 2.5 m/s
-            feed(w, tb, x, y + 2.5 * (tb - 2060) / 1000.0)
+            fleet.position(k, tb, x, y + 2.5 * (tb - 2060) / 1000.0)
     wall = time.monotonic()
     q, _, _, _ = svc._fleet_arrays(wall, count=False)
     svc._start_law(q, wall)
@@ -111,43 +138,13 @@ def test_fleet_clock_runs_on_when_the_reference_aircraft_is_lost() -> None:
     """Real aircraft boot at different times: their time_boot_ms differ by minutes. The
     mission time and the tick schedule run on the fleet clock, which must not jump when the
     aircraft it is read from (the first one heard) is lost and another takes over."""
-    import time
-    from pathlib import Path
-
-    from pymavlink.dialects.v20 import common as mavlink
-
-    from guidance.events import Phase
-    from guidance.mavlink.vehicle import VehicleProxy
-    from guidance.mission import load_mission
-    from guidance.service import FormationService, ServiceConfig, Slot
-
-    root = Path(__file__).resolve().parents[2]
-    cfg = ServiceConfig.from_mission(load_mission(root / "missions/paper-fig7-formation.yaml"))
-    svc = FormationService(cfg)
-    enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-    dec = mavlink.MAVLink(None)
-    handlers = []
-
-    class Wire:
-        def add_handler(self, system_id: int, handler: object) -> None:
-            handlers.append(handler)
-
-        def send(self, msg: object, system_id: int | None = None) -> None:
-            pass
-
+    fleet = FakeFleet()
+    svc = fleet.svc
     boot_ms = [5_000, 185_000, 65_000, 9_000, 400_000]  # booted minutes apart
-    for k, a in enumerate(cfg.aircraft):
-        svc.slots.append(
-            Slot(k, a, VehicleProxy(Wire(), a.system_id), phase=Phase.FORMATION)  # type: ignore[arg-type]
-        )
 
     def feed(dt_ms: int) -> None:
-        for k, h in enumerate(handlers):
-            msg = mavlink.MAVLink_global_position_int_message(
-                boot_ms[k] + dt_ms, 473977420, 85455940, 538_000, 50_000, 250, 0, 0, 0
-            )
-            (m,) = dec.parse_buffer(msg.pack(enc))
-            h(m)  # type: ignore[operator]
+        for k in range(len(svc.slots)):
+            fleet.position(k, boot_ms[k] + dt_ms, 0.0, 0.0)
 
     feed(0)
     t_a = svc._fleet_time(time.monotonic())
@@ -162,44 +159,15 @@ def test_law_clock_moves_on_to_a_release_after_the_first_tick() -> None:
     """The other way round: held at the law's first tick and released 0.09 s after it (the
     in-process simulator ran its catch-up physics before it read that tick's setpoint). The
     law's t = 0 moves on to the release; the mission time never steps back (it waits)."""
-    import time
-    from pathlib import Path
-
-    from pymavlink.dialects.v20 import common as mavlink
-
-    from guidance.events import Phase
-    from guidance.mavlink.vehicle import VehicleProxy
-    from guidance.mission import load_mission
-    from guidance.service import FormationService, ServiceConfig, Slot
-
-    root = Path(__file__).resolve().parents[2]
-    cfg = ServiceConfig.from_mission(load_mission(root / "missions/paper-fig7-formation.yaml"))
-    svc = FormationService(cfg)
-    enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-    dec = mavlink.MAVLink(None)
-    handlers = []
-
-    class Wire:
-        def add_handler(self, system_id: int, handler: object) -> None:
-            handlers.append(handler)
-
-        def send(self, msg: object, system_id: int | None = None) -> None:
-            pass
-
+    fleet = FakeFleet()
+    svc = fleet.svc
     start = svc.scenario.start.q
 
     def feed(k: int, tb: int, y_off: float) -> None:
-        lat, lon = svc.frame.to_geodetic(float(start[k, 0]), float(start[k, 1]) + y_off)
-        msg = mavlink.MAVLink_global_position_int_message(
-            tb, round(float(lat) * 1e7), round(float(lon) * 1e7), 538_000, 50_000, 250, 0, 0, 0
-        )
-        (m,) = dec.parse_buffer(msg.pack(enc))
-        handlers[k](m)  # type: ignore[operator]
+        fleet.position(k, tb, float(start[k, 0]), float(start[k, 1]) + y_off)
 
-    for k, a in enumerate(cfg.aircraft):
-        svc.slots.append(
-            Slot(k, a, VehicleProxy(Wire(), a.system_id), phase=Phase.FORMATION)  # type: ignore[arg-type]
-        )
+    n = len(svc.slots)
+    for k in range(n):
         for tb in (2000, 2025, 2050):
             feed(k, tb, 0.0)
     wall = time.monotonic()
@@ -209,7 +177,7 @@ def test_law_clock_moves_on_to_a_release_after_the_first_tick() -> None:
     assert t0 is not None and t0 == pytest.approx(2.05, abs=0.01)
     svc._late_release()
     assert svc.t0_vehicle_s == t0  # still held: nothing to move yet
-    for k in range(len(cfg.aircraft)):  # released at t0 + 0.09 s, moving north at 2.5 m/s
+    for k in range(n):  # released at t0 + 0.09 s, moving north at 2.5 m/s
         for tb in (2075, 2100, 2125):
             feed(k, tb, 0.0 if tb / 1000.0 <= t0 + 0.09 else 2.5 * (tb / 1000.0 - t0 - 0.09))
         feed(k, 2150, 2.5 * (2.150 - t0 - 0.09))
@@ -221,76 +189,32 @@ def test_fleet_is_handed_back_at_a_moment_no_two_aircraft_are_about_to_meet() ->
     """Station keeping ends at a clear moment: two aircraft 0.7 m apart closing at 1.4 m/s
     were once handed back so and flew into each other on the way to their loiter circles
     (S1 over lossy links); the hand-back waits for them to part, HANDBACK_WAIT_S at most."""
-    import time
-    from dataclasses import replace
-    from pathlib import Path
 
-    from pymavlink.dialects.v20 import common as mavlink
-
-    from guidance.events import Phase
-    from guidance.mavlink.vehicle import VehicleProxy
-    from guidance.mission import load_mission
-    from guidance.service import HANDBACK_WAIT_S, FormationService, ServiceConfig, Slot
-
-    root = Path(__file__).resolve().parents[2]
-    base = ServiceConfig.from_mission(load_mission(root / "missions/paper-fig7-formation.yaml"))
-    assert base.on_arrival == "station_keep"  # the default
-    enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-    dec = mavlink.MAVLink(None)
-
-    def service(on_arrival: str) -> tuple[FormationService, list[object]]:
-        svc = FormationService(replace(base, on_arrival=on_arrival))
-        handlers: list[object] = []
-
-        class Wire:
-            def add_handler(self, system_id: int, handler: object) -> None:
-                handlers.append(handler)
-
-            def send(self, msg: object, system_id: int | None = None) -> None:
-                pass
-
-        for k, a in enumerate(base.aircraft):
-            proxy = VehicleProxy(Wire(), a.system_id)  # type: ignore[arg-type]
-            svc.slots.append(Slot(k, a, proxy, phase=Phase.ARRIVED))
-        return svc, handlers
-
-    def feed(svc: FormationService, handlers: list[object], closing: bool, tb: int) -> None:
+    def feed(fleet: FakeFleet, closing: bool, tb: int) -> None:
         # uav1 and uav2 0.7 m apart on an east-west line; the rest 3 m apart, flying north
         east = [0.0, 0.7, 10.0, 13.0, 16.0]
         ve = [0.7, -0.7, 0.0, 0.0, 0.0] if closing else [-0.7, 0.7, 0.0, 0.0, 0.0]
         vn = [0.0, 0.0, 1.0, 1.0, 1.0]
-        for k, h in enumerate(handlers):
-            lat, lon = svc.frame.to_geodetic(east[k], 0.0)
-            msg = mavlink.MAVLink_global_position_int_message(
-                tb,
-                round(float(lat) * 1e7),
-                round(float(lon) * 1e7),
-                538_000,
-                50_000,
-                round(vn[k] * 100),
-                round(ve[k] * 100),
-                0,
-                0,
-            )
-            (m,) = dec.parse_buffer(msg.pack(enc))
-            h(m)  # type: ignore[operator]
+        for k in range(5):
+            fleet.position(k, tb, east[k], 0.0, ve[k], vn[k])
 
-    svc, handlers = service("station_keep")
-    feed(svc, handlers, closing=True, tb=2000)
-    svc._fleet_arrays(time.monotonic(), count=False)
+    fleet = FakeFleet(Phase.ARRIVED)
+    svc = fleet.svc
+    assert svc.config.on_arrival == "station_keep"  # the default
+    feed(fleet, closing=True, tb=2000)
     svc.t_s = 10.0
     assert not svc._hand_back_now("arrived", end_t=10.0)
     assert svc._hand_back_now("duration", end_t=10.0)  # not an arrival: no waiting
     svc.t_s = 10.0 + HANDBACK_WAIT_S
     assert svc._hand_back_now("arrived", end_t=10.0)  # waited long enough
     svc.t_s = 10.0
-    feed(svc, handlers, closing=False, tb=2050)  # parting
+    feed(fleet, closing=False, tb=2050)  # parting
     assert svc._hand_back_now("arrived", end_t=10.0)
     # aircraft handed to their loiters one by one on arrival: nothing to wait for
-    svc, handlers = service("loiter")
-    feed(svc, handlers, closing=True, tb=2000)
-    svc.t_s = 10.0
-    assert svc._hand_back_now("arrived", end_t=10.0)
+    fleet = FakeFleet(Phase.ARRIVED, on_arrival="loiter")
+    feed(fleet, closing=True, tb=2000)
+    fleet.svc.t_s = 10.0
+    assert fleet.svc._hand_back_now("arrived", end_t=10.0)
 
 
 def test_a_sample_is_predicted_along_its_turn_but_not_past_the_heading_last_sent() -> None:
@@ -298,58 +222,16 @@ def test_a_sample_is_predicted_along_its_turn_but_not_past_the_heading_last_sent
     rate), up to the heading the aircraft was sent the tick before, where its inner loop
     stops turning: across 0.1-0.2 s of latency an aircraft reversing its turn was predicted
     40-70 deg off, and the law's answer flew it into a limit cycle (S1, lossy links)."""
-    import math
-    import time
-    from pathlib import Path
-
-    from pymavlink.dialects.v20 import common as mavlink
-
-    from guidance.events import Phase
-    from guidance.mavlink.vehicle import VehicleProxy
-    from guidance.mission import load_mission
-    from guidance.service import FormationService, ServiceConfig, Slot
-
-    root = Path(__file__).resolve().parents[2]
-    cfg = ServiceConfig.from_mission(load_mission(root / "missions/paper-fig7-formation.yaml"))
-    svc = FormationService(cfg)
-    enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-    dec = mavlink.MAVLink(None)
-    handlers = []
-
-    class Wire:
-        def add_handler(self, system_id: int, handler: object) -> None:
-            handlers.append(handler)
-
-        def send(self, msg: object, system_id: int | None = None) -> None:
-            pass
-
-    for k, a in enumerate(cfg.aircraft):
-        proxy = VehicleProxy(Wire(), a.system_id)  # type: ignore[arg-type]
-        svc.slots.append(Slot(k, a, proxy, phase=Phase.FORMATION))
-        svc.slots[k].rtt_s = 0.2  # vehicle seconds, as over the lossy links
-
-    def feed(tb: int, x: float, y: float, course: float) -> None:  # at 3 m/s, ENU course
-        lat, lon = svc.frame.to_geodetic(x, y)
-        ve, vn = 3.0 * math.cos(course), 3.0 * math.sin(course)
-        for h in handlers:
-            msg = mavlink.MAVLink_global_position_int_message(
-                tb,
-                round(float(lat) * 1e7),
-                round(float(lon) * 1e7),
-                538_000,
-                50_000,
-                round(vn * 100),
-                round(ve * 100),
-                0,
-                0,
-            )
-            (m,) = dec.parse_buffer(msg.pack(enc))
-            h(m)  # type: ignore[operator]
-
+    fleet = FakeFleet()
+    svc = fleet.svc
+    for s in svc.slots:
+        s.rtt_s = 0.2  # vehicle seconds, as over the lossy links
     x = y = 0.0
-    for k in range(5):  # turning left at 2 rad/s
-        feed(2000 + 25 * k, x, y, 0.05 * k)
-        x, y = x + 0.075 * math.cos(0.05 * k), y + 0.075 * math.sin(0.05 * k)
+    for j in range(5):  # every aircraft turning left at 2 rad/s, 3 m/s
+        c = 0.05 * j
+        for k in range(5):
+            fleet.position(k, 2000 + 25 * j, x, y, 3.0 * math.cos(c), 3.0 * math.sin(c))
+        x, y = x + 0.075 * math.cos(c), y + 0.075 * math.sin(c)
     wall = time.monotonic()
     svc.tick_no = 7
     _, psi_free, _, ok = svc._fleet_arrays(wall, count=False)
