@@ -844,7 +844,9 @@ class FormationService:
             end = self._tick(wake)
             wire_t = self._wire_t
             self.stats.add(lateness, (wire_t if wire_t is not None else time.monotonic()) - wake)
-            if end is not None and ended is None:
+            if end is None:
+                ended = None  # flying on (a new target or formation while station keeping)
+            elif ended is None:
                 # keep recording a moment after the last arrival: telemetry lags the truth
                 ended, end_t = end, self.t_s + self.config.record_after_s
             if ended is not None and self.t_s >= end_t and self._hand_back_now(ended, end_t):
@@ -1080,9 +1082,15 @@ class FormationService:
         )
 
     def _change_formation(self, formation: Formation) -> None:
-        """A new target or new offsets: the law keeps its state, arrivals start over."""
+        """A new target or new offsets: the law keeps its state, arrivals start over (those
+        station keeping fly on to their new slots: still ARRIVED, the whole fleet in, the
+        flight would end at once)."""
         self.formation = formation
         self._arrived[:] = False
+        if self.config.on_arrival == "station_keep":
+            for s in self.slots:
+                if s.phase is Phase.ARRIVED:
+                    self._set_phase(s, Phase.FORMATION)
         if self.law is not None:
             self.law.set_formation(formation, reset_arrival=True)
 

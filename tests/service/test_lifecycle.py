@@ -14,7 +14,7 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from guidance.events import Phase
+from guidance.events import OperatorCommand, Phase
 from guidance.mavlink.vehicle import VehicleProxy
 from guidance.mission import load_mission
 from guidance.service import (
@@ -249,3 +249,17 @@ def test_a_sample_is_predicted_along_its_turn_but_not_past_the_heading_last_sent
     assert float(psi[0]) == pytest.approx(last + 0.1, abs=0.01)
     assert float(psi[1]) == pytest.approx(last, abs=0.01)
     assert float(psi[2]) == pytest.approx(float(psi_free[2]), abs=1e-9)
+
+
+def test_a_new_target_while_station_keeping_sends_the_fleet_on() -> None:
+    """An operator's set_target (MQTT) after the fleet is in but before its hand-back: the
+    aircraft station keeping fly on to the new slots (left ARRIVED, the whole fleet counted
+    as in, the flight ended at once). Handed to their loiters one by one, they stay there."""
+    fleet = FakeFleet(Phase.ARRIVED)
+    ok, why = fleet.svc._apply(OperatorCommand("c1", "set_target", {"x_m": 30.0, "y_m": 5.0}))
+    assert ok, why
+    assert {s.phase for s in fleet.svc.slots} == {Phase.FORMATION}
+    assert tuple(fleet.svc.formation.target) == (30.0, 5.0)
+    fleet = FakeFleet(Phase.ARRIVED, on_arrival="loiter")
+    ok, _ = fleet.svc._apply(OperatorCommand("c2", "set_target", {"x_m": 30.0, "y_m": 5.0}))
+    assert ok and {s.phase for s in fleet.svc.slots} == {Phase.ARRIVED}
