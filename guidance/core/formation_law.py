@@ -35,9 +35,12 @@ Where this departs from or extends the spec (each found by a failing case, see c
 - E4 predictive inter-aircraft separation (guidance/core/separation.py; `sep_*` parameters):
   closest point of approach within a horizon, shared by transmission P_f between two
   aircraft under control, all of it for the one meeting an arrived aircraft;
-- D22 capture: while the slot lies inside the minimum turn circle, the FW flies straight;
+- D22 capture: while the slot lies inside the minimum turn circle, the FW flies straight
+  (not while it separates from another aircraft, E4 or inside eq 10's domain);
   E5: within `capture_r_m` of the slot (and clear of obstacles, episodes and E4) it pursues
   the slot at up to the full turn rate;
+- D22's freeze of an arrived aircraft is the offline runner's; with `keep_arrived` (the
+  service's station keeping) it stays under the law and moving for the others;
 - E6 (FW): a commanded heading into an obstacle's limit circle nearer than the turn radius
   plus `guard_react_s` of flight is turned to the circle's tangent (obstacle_guard);
 - u is capped by norm at U_ABS_MAX before the saturations (numerics only).
