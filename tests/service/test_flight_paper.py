@@ -88,9 +88,7 @@ PARAMS = [
         id=f"{sid}-{flavour}",
     )
     for sid in CASES
-    for flavour in ("px4", "ardupilot")
-    # every scenario in px4; S0, S1, S4 also in ardupilot (the 3-minute budget)
-    if flavour == "px4" or sid in ("S0", "S1", "S4")
+    for flavour in ("px4", "ardupilot")  # every scenario in both (14 flights, about 50 s)
 ]
 
 
