@@ -75,11 +75,11 @@ CASES = {
 # loops of the same flights: S1-px4 50 of 50, S4-px4 61 of 61, S4-ardupilot 109 of 111 (the
 # last 65 all), S6-px4 see below.
 # Known defect (issue 4, open): S6 in PX4 came inside the safety margin m_s of an obstacle
-# in 1 run of 43 on the day's last code (c_min 0.09 m against 0.25 m, no contact): uav3,
-# pushed off row 2's left obstacle by its repulsion at 4 m/s, had to turn back across the
-# right one, with a host pause in the turn. That one figure is reported as an expected
-# failure (XFAIL) after every other assertion has held; a contact, a late arrival or any
-# other miss still fails the test.
+# in 2 runs of 63 on the day's last code (c_min 0.06 and 0.09 m against 0.25 m, no contact):
+# both times uav3, flying east along row 2 at 4 m/s, turned north into the o4-o5 gap late
+# and its arc bulged toward o5, with 0.13-0.18 s between two ticks (host pauses) in the
+# turn. That one figure is reported as an expected failure (XFAIL) after every other
+# assertion has held; a contact, a late arrival or any other miss still fails the test.
 MARGIN_MISSED_AT_TIMES = {("S6", "px4")}
 PARAMS = [
     pytest.param(
