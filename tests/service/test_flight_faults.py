@@ -33,7 +33,7 @@ async def wait_for(cond: Any, timeout_s: float = 60.0, step_s: float = 0.02) -> 
 # converged) and twice mid-flight (an aircraft in a limit cycle at the full turn rate into an
 # obstacle: its reversing turn predicted on across the latency). With core keep_arrived,
 # D22 giving way to E4, the clear-moment hand-back and the prediction not past the heading
-# last sent: 30 of 30 clean, c_min 0.42-0.72 m, s_min 0.36-0.94 m.
+# last sent: 60 of 60 clean, c_min 0.42-0.74 m, s_min 0.24-0.94 m.
 async def test_lossy_late_links_obstacle_mission_completes_without_collision(fly: Any) -> None:
     """S1 with 10 % loss and 50 +- 20 ms latency (simulated time) on every link, both ways."""
     seen: dict[str, Any] = {}
@@ -51,7 +51,7 @@ async def test_lossy_late_links_obstacle_mission_completes_without_collision(fly
     assert m is not None and m["collisions"] == 0, m["contacts"]
     assert flight.sim_collisions == []
     # the issue asks for no collision; the safety margin m_s holds too (c_min >= 0.42 m in
-    # the 30 runs measured)
+    # the 60 runs measured)
     assert m["min_clearance_m"] >= flight.config.scenario.params.m_s_m, m[
         "min_clearance_per_aircraft_m"
     ]
