@@ -72,8 +72,8 @@ CASES = {
 # slips with the host, d52e2ba), E1's passage choices (the day's E1 rules), headings into
 # obstacles too near to turn from (the E6 guard), and, at the target, aircraft frozen on
 # their last heading while station keeping (core keep_arrived). Measured since d52e2ba, in
-# loops of the same flights: S1-px4 50 of 50, S4-px4 61 of 61, S4-ardupilot 109 of 111 (the
-# last 65 all), S6-px4 see below.
+# loops of the same flights: S1-px4 50 of 50, S4-px4 61 of 61, S4-ardupilot 124 of 126 (the
+# last 80 all), S6-px4 see below.
 # Known defect (issue 4, open): S6 in PX4 came inside the safety margin m_s of an obstacle
 # in 2 runs of 63 on the day's last code (c_min 0.06 and 0.09 m against 0.25 m, no contact):
 # both times uav3, flying east along row 2 at 4 m/s, turned north into the o4-o5 gap late

@@ -15,7 +15,7 @@ pytestmark = pytest.mark.slow
 
 # A 2-D aircraft contact in the join after the climb, 6 runs in 25 (PX4) until 2026-12-12: at
 # their slots aircraft flew on their last heading while the others took them for static
-# (D22's freeze); station keeping keeps them under the law (core keep_arrived): 0 in 70 (PX4)
+# (D22's freeze); station keeping keeps them under the law (core keep_arrived): 0 in 85 (PX4)
 # and 0 in 15 (ArduPlane) since.
 @pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
 async def test_takeoff_then_formation(
