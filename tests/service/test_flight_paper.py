@@ -67,6 +67,39 @@ CASES = {
     "S6": ("paper-fig13-multi-obstacle.yaml", {"arrive_by": 15.0, "c_min": M_S, "s_min": D_COLL}),
 }
 
+
+def acceptance_misses(sid: str, flight: Any) -> dict[str, str]:
+    """What of its spec section 6 figures (CASES, no allowance for the offline run) a flight
+    of case `sid` missed, judged from the simulator's truth: criterion -> detail (empty: met).
+    Also bench/bench_flights.py's judge."""
+    _, acc = CASES[sid]
+    m = flight.metrics
+    out: dict[str, str] = {}
+    if flight.result.reason != "arrived":
+        out["reason"] = flight.result.reason
+    arrivals = truth_arrivals(flight)
+    if not np.all(arrivals <= acc["arrive_by"]):
+        out["arrive_by"] = f"{arrivals} > {acc['arrive_by']} s"
+    if m["collisions"] or flight.sim_collisions:
+        out["collision"] = f"{m['contacts']} {flight.sim_collisions}"
+    if "c_min" in acc and m["min_clearance_m"] < acc["c_min"]:
+        out["c_min"] = f"{m['min_clearance_per_aircraft_m']} < {acc['c_min']} m"
+    if "s_min" in acc and m["min_separation_m"] < acc["s_min"]:
+        out["s_min"] = f"{m['min_separation_m']:.3f} < {acc['s_min']} m"
+    if "e_f" in acc:
+        e_f = m["formation_error_m"]["max_from_5s_to_first_arrival"]
+        e_t = m["tracking_error_m"]["max_over_aircraft_at_8s"]
+        if e_f > acc["e_f"]:
+            out["e_f"] = f"{e_f:.3f} > {acc['e_f']} m"
+        if e_t > acc["e_f"]:
+            out["e_t"] = f"{e_t:.3f} > {acc['e_f']} m"
+    if "e_f_8s" in acc:
+        e8 = formation_error_8s(flight, arrivals)
+        if e8 > acc["e_f_8s"]:
+            out["e_f_8s"] = f"{e8:.3f} > {acc['e_f_8s']} m"
+    return out
+
+
 # Four of these cases were marked flaky (non-strict xfail) until 2026-12-12. Causes found:
 # host pauses of 20-100 ms, flown through by the simulator on stale setpoints (its clock now
 # slips with the host, d52e2ba), E1's passage choices (the day's E1 rules), headings into
@@ -96,25 +129,14 @@ PARAMS = [
 @pytest.mark.parametrize(("sid", "flavour"), PARAMS)
 async def test_paper_mission_meets_offline_acceptance(sid: str, flavour: str, fly: Any) -> None:
     mission, spec = CASES[sid]
-    acc = spec  # the spec's section 6 figures themselves, no allowance for the offline run
     flight = await fly(mission, flavour)
     m = flight.metrics
     assert m is not None
-    assert flight.result.reason == "arrived", flight.result
-    arrivals = truth_arrivals(flight)
-    assert np.all(arrivals <= acc["arrive_by"]), (arrivals, m["arrival_s"], acc)
-    assert m["collisions"] == 0, m["contacts"]
-    assert flight.sim_collisions == [], flight.sim_collisions
-    margin_missed = "c_min" in acc and m["min_clearance_m"] < acc["c_min"]
-    if margin_missed and (sid, flavour) not in MARGIN_MISSED_AT_TIMES:
-        assert m["min_clearance_m"] >= acc["c_min"], m["min_clearance_per_aircraft_m"]
-    if "s_min" in acc:
-        assert m["min_separation_m"] >= acc["s_min"]
-    if "e_f" in acc:
-        assert m["formation_error_m"]["max_from_5s_to_first_arrival"] <= acc["e_f"]
-        assert m["tracking_error_m"]["max_over_aircraft_at_8s"] <= spec["e_f"]
-    if "e_f_8s" in acc:
-        assert formation_error_8s(flight, arrivals) <= acc["e_f_8s"]
+    misses = acceptance_misses(sid, flight)
+    margin_missed = "c_min" in misses
+    if (sid, flavour) in MARGIN_MISSED_AT_TIMES:
+        misses.pop("c_min", None)  # reported below, once everything else has held
+    assert not misses, misses
     # handed back: the service let go of every aircraft, and the simulator shows each one
     # flying by itself (loiter / hold; ArduPlane's DO_REPOSITION loiter is in GUIDED)
     assert set(flight.result.phases.values()) == {Phase.HANDED_BACK}
@@ -137,5 +159,5 @@ async def test_paper_mission_meets_offline_acceptance(sid: str, flavour: str, fl
     if margin_missed:  # the known defect, after everything else was asserted (no contact)
         pytest.xfail(
             f"issue 4: {sid}-{flavour} inside the safety margin, c_min "
-            f"{m['min_clearance_m']:.3f} m < {acc['c_min']} m (no contact)"
+            f"{m['min_clearance_m']:.3f} m < {spec['c_min']} m (no contact)"
         )

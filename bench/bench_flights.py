@@ -1,0 +1,136 @@
+"""How often the flight tests' flights pass: each flown N times over real loopback UDP.
+
+The flights of tests/service (the bundled simulator in-process at 3x, as `fly_sim` flies
+them), judged as their tests judge them: a paper mission `S4-ardupilot` by its spec section
+6 figures (test_flight_paper.acceptance_misses); `lossy` is S1 in PX4 with 10 % loss and
+50 +- 20 ms latency on every link (test_flight_faults: arrived, no contact, m_s and d_coll
+held); `takeoff-px4` / `takeoff-ardupilot` the formation mission from the ground
+(test_flight_takeoff: arrived, no contact). A test passes or fails once; this gives the
+rate that one run cannot, and how each failure failed.
+
+    .venv/bin/python bench/bench_flights.py [--runs 10] [--cases S6-px4 lossy takeoff-px4]
+        [--no-write]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import datetime as dt
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "bench" / "RESULTS.md"
+sys.path.insert(0, str(ROOT))
+
+from tests.service.conftest import MISSIONS, fly_sim  # noqa: E402
+from tests.service.test_flight_paper import CASES, acceptance_misses  # noqa: E402
+
+FLAVOURS = ("px4", "ardupilot")
+DEFAULT = ["S1-px4", "S4-px4", "S4-ardupilot", "S6-px4", "lossy", "takeoff-px4"]
+
+
+async def fly_lossy() -> dict[str, str]:
+    async def during(service: Any, sim: Any) -> None:
+        for a in sim.ids:
+            sim.inject_fault(a, loss=0.10, latency_s=0.05, jitter_s=0.02)
+
+    f = await fly_sim("paper-fig8-obstacles.yaml", "px4", during=during, command_retries=5)
+    m, prm = f.metrics, f.config.scenario.params
+    out: dict[str, str] = {}
+    if f.result.reason != "arrived":
+        out["reason"] = f.result.reason
+    if m is None:
+        return out
+    if m["collisions"] or f.sim_collisions:
+        out["collision"] = f"{m['contacts']} {f.sim_collisions}"
+    if m["min_clearance_m"] < prm.m_s_m:
+        out["c_min"] = f"{m['min_clearance_m']:.3f}"
+    if m["min_separation_m"] < prm.d_coll_u_m:
+        out["s_min"] = f"{m['min_separation_m']:.3f}"
+    return out
+
+
+async def fly_takeoff(flavour: str, path: Path) -> dict[str, str]:
+    f = await fly_sim(path, flavour)
+    out: dict[str, str] = {}
+    if f.result.reason != "arrived":
+        out["reason"] = f.result.reason
+    if (f.metrics is not None and f.metrics["collisions"]) or f.sim_collisions:
+        out["collision"] = f"{f.metrics and f.metrics['contacts']} {f.sim_collisions}"
+    return out
+
+
+async def run(case: str, runs: int, workdir: Path) -> tuple[int, list[str]]:
+    passed, why = 0, []
+    takeoff = workdir / "takeoff.yaml"
+    if case.startswith("takeoff-"):
+        # the mission of test_flight_takeoff: the formation mission from the ground
+        d = yaml.safe_load((MISSIONS / "paper-fig7-formation.yaml").read_text())
+        d["sim"]["start_on_ground"] = True
+        d["takeoff"] = {"enabled": True, "altitude_m": 20.0}
+        d["altitude_m"] = 20.0
+        takeoff.write_text(yaml.safe_dump(d))
+    for k in range(runs):
+        if case == "lossy":
+            misses = await fly_lossy()
+        elif case.startswith("takeoff-"):
+            misses = await fly_takeoff(case.split("-", 1)[1], takeoff)
+        else:
+            sid, flavour = case.split("-", 1)
+            flight = await fly_sim(CASES[sid][0], flavour)
+            misses = acceptance_misses(sid, flight)
+        if misses:
+            why.append(f"run {k}: " + "; ".join(f"{a} {b}" for a, b in misses.items()))
+        else:
+            passed += 1
+        print(f"{case:18s} run {k:3d} {'ok' if not misses else 'FAIL ' + str(misses)}")
+    return passed, why
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=10)
+    ap.add_argument("--cases", nargs="+", default=DEFAULT)
+    ap.add_argument("--no-write", action="store_true")
+    args = ap.parse_args()
+    known = [f"{s}-{f}" for s in CASES for f in FLAVOURS] + ["lossy"]
+    known += [f"takeoff-{f}" for f in FLAVOURS]
+    bad = [c for c in args.cases if c not in known]
+    if bad:
+        ap.error(f"unknown case(s) {bad}; known: {known}")
+    t0 = time.perf_counter()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for case in args.cases:
+            passed, why = asyncio.run(run(case, args.runs, Path(tmp)))
+            rows.append((case, passed, why))
+    wall = time.perf_counter() - t0
+    load = os.getloadavg()[0]
+    print(f"{len(args.cases)} flights x {args.runs} runs in {wall:.0f} s, load {load:.2f}")
+    for case, passed, why in rows:
+        print(f"{case:18s} {passed}/{args.runs}" + (f"  ({why[0]})" if why else ""))
+    if not args.no_write:
+        stamp = dt.datetime.now().strftime("%Y-%m-%d %H:%M")
+        cmd = "python bench/bench_flights.py " + " ".join(sys.argv[1:])
+        text = f"\n## Flight-test flights, pass rates, {stamp}\n\n"
+        text += f"Command: `{cmd.strip()}`; the bundled simulator in-process at 3x over loopback "
+        text += "UDP, each flight judged as its test judges it (see the script's docstring); "
+        text += f"{wall:.0f} s wall on 2 CPUs, load {load:.2f}.\n\n"
+        text += "| flight | passed | failures |\n| --- | --- | --- |\n"
+        for case, passed, why in rows:
+            text += f"| {case} | {passed}/{args.runs} | {'; '.join(why) or '-'} |\n"
+        with RESULTS.open("a") as fh:
+            fh.write(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
