@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 # COM_OF_LOSS_T (the simulator in another process kept flying and fell back to Hold).
 from guidance.core import separation as sep
 from guidance.core.formation_law import GuidanceLaw, promote_leader
+from guidance.core.kinematics import predict_on_arc, velocity
 from guidance.core.scenario import Formation, Obstacles, Scenario
 from guidance.errors import GuidanceError
 from guidance.events import (
@@ -199,7 +200,6 @@ class Slot:
     stale_ticks: int = 0
     lost_count: int = 0
     heading_cmd: float = math.nan
-    cmd_tick: int = -1  # the tick that sent heading_cmd
     speed_cmd: float = math.nan
     task: asyncio.Task[None] | None = None  # its start-up step (`_all`)
     rejoin: asyncio.Task[None] | None = None  # a re-entry (link back, resume): one at a time
@@ -368,6 +368,8 @@ class FormationService:
         self.t_s = 0.0
         self.tick_no = 0
         self._wire_t: float | None = None  # when the last tick's last setpoint went out
+        # (tick, heading per aircraft, NaN where none) of the last setpoints sent, if any
+        self._sent: tuple[int, FloatArray] | None = None
         self._stop = asyncio.Event()
         self._stop_reason = "stopped"
         self._paused = False
@@ -868,9 +870,8 @@ class FormationService:
         q, psi, v, ok = self._fleet_arrays(time.monotonic(), count=False)
         on = (Phase.FORMATION, Phase.ARRIVED)
         idx = np.flatnonzero(np.array([s.phase in on for s in self.slots]) & ok)
-        p = np.stack((v[idx] * np.cos(psi[idx]), v[idx] * np.sin(psi[idx])), axis=1)
         d = 2.0 * self.scenario.params.d_coll_u_m + 0.2
-        return sep.pairs_clear(q[idx], p, HANDBACK_CLEAR_S, d)
+        return sep.pairs_clear(q[idx], velocity(psi[idx], v[idx]), HANDBACK_CLEAR_S, d)
 
     def _fleet_arrays(
         self, wall: float, count: bool = True
@@ -886,8 +887,6 @@ class FormationService:
         lon = np.zeros(n)
         psi = np.zeros(n)
         v = np.zeros(n)
-        ve = np.zeros(n)
-        vn = np.zeros(n)
         w = np.zeros(n)
         age = np.zeros(n)
         ok = np.zeros(n, dtype=bool)
@@ -903,7 +902,6 @@ class FormationService:
             i = s.index
             lat[i], lon[i] = st.lat_deg, st.lon_deg
             psi[i], v[i] = st.course_rad, st.ground_speed_m_s
-            ve[i], vn[i] = st.v_east_m_s, st.v_north_m_s
             w[i] = st.turn_rate_rad_s
             # predicted to when this tick's setpoint takes effect: time since receipt plus
             # the round trip (telemetry in, setpoint out; the fleet's median until this
@@ -920,28 +918,14 @@ class FormationService:
         x, y = self.frame.to_enu(lat, lon)
         # along the arc the aircraft is turning on (constant course rate w over the age): a
         # turning neighbour predicted straight ahead was off by metres and degrees at the gap
-        # of S4, enough for the law to send a follower the other way round an obstacle
-        gs = np.hypot(ve, vn)
-        chi = np.arctan2(vn, ve)
-        dchi = w * age
-        # ... but not past the heading it was last sent (the tick before this one): its
-        # inner loop turns it toward that setpoint and stops there. Across 0.1-0.2 s of
-        # latency the constant-rate arc of an aircraft reversing its turn was predicted 40-70
-        # deg off; the law's answer to that made it reverse again, a limit cycle at the full
-        # turn rate that flew it into o2 (S1, 50 +- 20 ms each way, 10 % loss)
-        for s in self.slots:
-            i = s.index
-            if ok[i] and s.cmd_tick == self.tick_no - 1 and math.isfinite(s.heading_cmd):
-                err = math.remainder(s.heading_cmd - psi[i], 2.0 * math.pi)
-                dchi[i] = min(max(dchi[i], min(0.0, err)), max(0.0, err))
-        w = np.where(age > 0.0, dchi / np.maximum(age, 1e-9), w)
-        small = np.abs(dchi) < 1e-6
-        safe_w = np.where(small, 1.0, w)
-        dx = np.where(small, ve * age, gs / safe_w * (np.sin(chi + dchi) - np.sin(chi)))
-        dy = np.where(small, vn * age, -gs / safe_w * (np.cos(chi + dchi) - np.cos(chi)))
-        q = np.stack((np.asarray(x) + dx, np.asarray(y) + dy), axis=1)
-        psi = np.where(ok, psi + dchi, psi)
-        psi = np.remainder(psi + np.pi, 2.0 * np.pi) - np.pi
+        # of S4, enough for the law to send a follower the other way round an obstacle; but
+        # not past the heading it was sent the tick before, where its inner loop stops turning
+        # (kinematics.predict_on_arc: across 0.1-0.2 s of latency a reversing turn predicted
+        # on flew an aircraft into o2 in a limit cycle, S1 with 50 +- 20 ms each way)
+        last = self._sent
+        sent = last[1] if last is not None and last[0] == self.tick_no - 1 else None
+        q0 = np.stack((np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)), axis=1)
+        q, psi = predict_on_arc(q0, psi, v, w, age, sent)
         q[~ok] = 0.0
         return q, psi, v, ok
 
@@ -1143,13 +1127,13 @@ class FormationService:
                     heading[i] = speed[i] = np.nan
                     continue
                 s.heading_cmd, s.speed_cmd = float(heading[i]), float(speed[i])
-                s.cmd_tick = self.tick_no
                 try:
                     s.proxy.send_setpoint(
                         s.heading_cmd, s.speed_cmd, alt, (float(lat_p[i]), float(lon_p[i]))
                     )
                 except (LinkError, VehicleStateError, ValueError) as exc:
                     log.warning("%s: setpoint not sent: %s", s.cfg.id, exc)
+            self._sent = (self.tick_no, heading.copy())  # NaN: no setpoint (predict_on_arc)
             # tick-to-wire ends here: the records and the observers' snapshot come after the
             # setpoints and are not part of it (they were, by a few hundred us at 100 aircraft
             # with an MQTT observer, charged to the bridge in bench_mqtt)

@@ -14,6 +14,7 @@ from collections.abc import Callable
 import numpy as np
 
 from guidance.core.formation_law import GuidanceLaw
+from guidance.core.kinematics import predict_on_arc
 from guidance.core.params import Plant
 from guidance.core.scenario import Scenario
 from guidance.trajectory import FlightEvent, Trajectory
@@ -90,30 +91,6 @@ class _ContactGate:
         return bool((sx * sx + sy * sy < self.s2_max).any())
 
 
-def dead_reckon(
-    q: np.ndarray,
-    psi: np.ndarray,
-    v: np.ndarray,
-    rate: np.ndarray,
-    age_s: float,
-    toward: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """q, psi predicted age_s ahead along the arc of constant course rate, not past the
-    heading `toward` (the setpoint last sent, where the inner loop stops turning), as the
-    service predicts (guidance/service.py _fleet_arrays)."""
-    dchi = rate * age_s
-    if toward is not None:
-        err = np.angle(np.exp(1j * (toward - psi)))
-        dchi = np.minimum(np.maximum(dchi, np.minimum(err, 0.0)), np.maximum(err, 0.0))
-        rate = dchi / age_s if age_s > 0.0 else rate
-    small = np.abs(dchi) < 1e-6
-    safe = np.where(small, 1.0, rate)
-    c, s = np.cos(psi), np.sin(psi)
-    dx = np.where(small, v * c * age_s, v / safe * (np.sin(psi + dchi) - s))
-    dy = np.where(small, v * s * age_s, -v / safe * (np.cos(psi + dchi) - c))
-    return q + np.stack((dx, dy), axis=1), np.angle(np.exp(1j * (psi + dchi)))
-
-
 def simulate(
     scenario: Scenario,
     *,
@@ -134,7 +111,7 @@ def simulate(
     ground from cm/s velocities), and obs_delay_ticks hands the law the state of that many
     control ticks ago predicted to now along its arc (not past the heading last sent), with
     the course rate of the tick before
-    it (the service's dead reckoning of a sample's age, guidance/service.py _fleet_arrays):
+    it (the service's prediction of a sample's age, kinematics.predict_on_arc):
     the law then sees the prediction's error, which is largest when a turn starts or ends.
     stall_rate_hz / stall_max_s model a stall of the ground station's host (a loaded or
     virtualised machine: 20-60 ms several times a second were measured on the build VM, 3x
@@ -212,7 +189,7 @@ def simulate(
                 rate = np.angle(np.exp(1j * (seen_psi - past[at - 1][1]))) / control_dt
             age = (len(past) - 1 - at) * control_dt
             sent = out.setpoint.heading_rad if out is not None and age > 0.0 else None
-            seen, seen_psi = dead_reckon(seen, seen_psi, seen_v, rate, age, sent)
+            seen, seen_psi = predict_on_arc(seen, seen_psi, seen_v, rate, age, sent)
         if position_noise_m > 0.0:
             seen = seen + rng.normal(0.0, position_noise_m, size=seen.shape)
         if heading_noise_rad > 0.0:

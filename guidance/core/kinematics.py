@@ -40,6 +40,35 @@ def velocity(psi: FloatArray, v: FloatArray) -> FloatArray:
     return np.stack((v * np.cos(psi), v * np.sin(psi)), axis=-1)
 
 
+def predict_on_arc(
+    q: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    rate: FloatArray,
+    age_s: FloatArray | float,
+    toward: FloatArray | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """q, psi of a sample predicted age_s ahead along its arc of constant course rate, not
+    past the heading `toward` (the setpoint last sent, where the inner loop stops turning;
+    NaN: none): the service's prediction of a sample's age plus the round trip, and the
+    offline model of it (guidance.simulate, obs_delay_ticks). age_s per aircraft or one.
+    Across 0.1-0.2 s of latency the bare arc of an aircraft reversing its turn was 40-70 deg
+    off, and the law's answer made it reverse again (S1 over lossy links)."""
+    dchi = rate * age_s
+    if toward is not None:
+        has = np.isfinite(toward)
+        err = np.angle(np.exp(1j * (np.where(has, toward, psi) - psi)))
+        held = np.minimum(np.maximum(dchi, np.minimum(err, 0.0)), np.maximum(err, 0.0))
+        dchi = np.where(has, held, dchi)
+        rate = np.where(np.asarray(age_s) > 0.0, dchi / np.maximum(age_s, 1e-12), rate)
+    small = np.abs(dchi) < 1e-6
+    safe = np.where(small, 1.0, rate)
+    c, s = np.cos(psi), np.sin(psi)
+    dx = np.where(small, v * c * age_s, v / safe * (np.sin(psi + dchi) - s))
+    dy = np.where(small, v * s * age_s, -v / safe * (np.cos(psi + dchi) - c))
+    return q + np.stack((dx, dy), axis=1), np.angle(np.exp(1j * (psi + dchi)))
+
+
 def h_matrix(psi: FloatArray, v: FloatArray) -> FloatArray:
     """Eqs 14-15: H = [[cos psi, -v sin psi], [sin psi, v cos psi]], shape (N, 2, 2)."""
     c, s = np.cos(psi), np.sin(psi)

@@ -153,3 +153,21 @@ def test_singular_h_raises() -> None:
 def test_wrap_maps_to_half_open_interval() -> None:
     a = km.wrap(np.array([math.pi, -math.pi, 3 * math.pi, 0.1]))
     assert a.tolist() == pytest.approx([math.pi, math.pi, math.pi, 0.1])
+
+
+def test_predict_on_arc_follows_the_turn_up_to_the_heading_last_sent() -> None:
+    # three aircraft at the origin heading east at 2 m/s, turning left at 1 rad/s, predicted
+    # 0.5 s ahead: on the circle of radius 2 m; the second sent a heading 0.2 rad left (it
+    # stops turning there), the third one to its right (its turn reverses: no turn predicted)
+    q = np.zeros((3, 2))
+    psi, v, rate = np.zeros(3), np.full(3, 2.0), np.ones(3)
+    toward = np.array([np.nan, 0.2, -0.3])
+    q1, psi1 = km.predict_on_arc(q, psi, v, rate, 0.5, toward)
+    assert psi1 == pytest.approx([0.5, 0.2, 0.0])
+    assert q1[0] == pytest.approx([2.0 * math.sin(0.5), 2.0 * (1.0 - math.cos(0.5))])
+    assert np.hypot(*q1[1]) == pytest.approx(1.0, rel=0.01)  # 1 m flown, along the arc
+    assert q1[2] == pytest.approx([1.0, 0.0])  # straight ahead
+    # no setpoint: the bare arc, as the first; ages per aircraft (0: where it is)
+    q2, psi2 = km.predict_on_arc(q, psi, v, rate, np.array([0.5, 0.0, 0.5]))
+    assert psi2 == pytest.approx([0.5, 0.0, 0.5]) and q2[1] == pytest.approx([0.0, 0.0])
+    assert q2[2] == pytest.approx(q1[0])

@@ -11,6 +11,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -239,16 +240,18 @@ def test_a_sample_is_predicted_along_its_turn_but_not_past_the_heading_last_sent
     last = 0.05 * 4
     # predicted on along the turn: 2 rad/s for ~0.2 s
     assert all(0.25 < float(p) - last < 0.6 for p in psi_free), psi_free
-    # sent 0.1 rad further left the tick before: predicted up to it, not past
-    svc.slots[0].heading_cmd, svc.slots[0].cmd_tick = last + 0.1, 6
-    # sent a heading to its right: its turn reverses, so not predicted on to the left
-    svc.slots[1].heading_cmd, svc.slots[1].cmd_tick = last - 0.3, 6
-    # a setpoint older than the tick before says nothing about now
-    svc.slots[2].heading_cmd, svc.slots[2].cmd_tick = last - 0.3, 5
+    # the tick before sent aircraft 0 a heading 0.1 rad further left: predicted up to it,
+    # not past; aircraft 1 one to its right: its turn reverses, so not predicted on to the
+    # left; aircraft 2 none
+    svc._sent = (6, np.array([last + 0.1, last - 0.3, np.nan, np.nan, np.nan]))
     _, psi, _, _ = svc._fleet_arrays(wall, count=False)
     assert float(psi[0]) == pytest.approx(last + 0.1, abs=0.01)
     assert float(psi[1]) == pytest.approx(last, abs=0.01)
     assert float(psi[2]) == pytest.approx(float(psi_free[2]), abs=1e-9)
+    # setpoints older than the tick before say nothing about now
+    svc._sent = (5, np.full(5, last - 0.3))
+    _, psi, _, _ = svc._fleet_arrays(wall, count=False)
+    assert float(psi[1]) == pytest.approx(float(psi_free[1]), abs=1e-9)
 
 
 def test_a_new_target_while_station_keeping_sends_the_fleet_on() -> None:
