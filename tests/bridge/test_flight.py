@@ -241,14 +241,18 @@ async def test_broker_killed_mid_flight(own_broker, tmp_path, subscriber) -> Non
         svc.request_stop("test done")
         await asyncio.wait_for(flight.task, 60)
         await sub.wait_for(lambda: len({b["seq"] for b in sub.on("events")}) >= len(svc._events))
-    # the flight did not notice: the same tick rate (20 Hz of vehicle time x SPEED), within
-    # 25 % for a shared 2-core machine (a loop blocked by the broker would stop it)
+    # the flight did not notice: it ticked on (20 Hz of vehicle time x SPEED) while the broker
+    # was away and after it came back; a loop blocked by a connect attempt for more than half
+    # of a 1.5 s window fails this. (Within 25 % of the rate failed once in a full-suite run
+    # on the shared 2-core machine: 93, 81 and 74 of 100 ticks/s, falling through the whole
+    # test, the first window included, as under load; alone, 6 runs gave 91-100 in every
+    # window and 1-6 missed ticks.)
     expected = svc.scenario.control_rate_hz * SPEED
     for rate in (before, during, after):
-        assert abs(rate - expected) < 0.25 * expected, (before, during, after)
+        assert 0.5 * expected < rate < 1.25 * expected, (before, during, after)
     # (missed ticks are in the rates; on this shared 2-core machine a 10 ms hiccup from any
     # process costs one, so they are not asserted to be zero)
-    assert missed1 - missed0 < 0.1 * expected * 4.5, (missed0, missed1)
+    assert missed1 - missed0 < 0.5 * expected * 4.5, (missed0, missed1)  # as the rates
     # every QoS 1 event, including those raised while the broker was down, in order
     got = [EventMessage.model_validate(b) for b in sub.on("events")]
     first = list(dict.fromkeys(e.seq for e in got))
