@@ -138,6 +138,7 @@ def flight_metrics(config: ServiceConfig, result: FlightResult) -> dict[str, Any
         "ticks": result.stats.ticks,
         "missed_ticks": result.stats.missed,
         "stale_samples": result.stats.stale_samples,
+        "clock_fallbacks": result.stats.clock_fallbacks,
         "final_phases": {k: v.value for k, v in result.phases.items()},
     }
     return metrics

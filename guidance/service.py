@@ -229,6 +229,7 @@ class TickStats:
     lateness_s: list[float] = field(default_factory=list)  # wake-up vs scheduled
     tick_to_wire_s: list[float] = field(default_factory=list)  # wake-up -> last setpoint sent
     stale_samples: int = 0
+    clock_fallbacks: int = 0  # the vehicles' clock fell back behind the schedule (re-anchored)
     keep: int = 100_000
 
     def add(self, lateness: float, to_wire: float) -> None:
@@ -818,6 +819,14 @@ class FormationService:
             if fleet_now is not None:
                 if next_vehicle_t is None:
                     next_vehicle_t = fleet_now
+                if next_vehicle_t - fleet_now > period:
+                    # the vehicles' clock fell back: the schedule had run on a projection
+                    # across a pause their telemetry then showed they did not fly (a
+                    # simulator that slipped with the host). Waiting for the projected time
+                    # left them 0.3 s without a tick at 4 m/s in S6's second row, and uav3
+                    # turned into the o4-o5 gap too late. The schedule follows the clock.
+                    self.stats.clock_fallbacks += 1
+                    next_vehicle_t = fleet_now + period
                 wait_wall = (next_vehicle_t - fleet_now) / scale
                 scheduled_wall = time.monotonic() + max(wait_wall, 0.0)
             else:

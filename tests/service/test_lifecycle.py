@@ -266,3 +266,42 @@ def test_a_new_target_while_station_keeping_sends_the_fleet_on() -> None:
     fleet = FakeFleet(Phase.ARRIVED, on_arrival="loiter")
     ok, _ = fleet.svc._apply(OperatorCommand("c2", "set_target", {"x_m": 30.0, "y_m": 5.0}))
     assert ok and {s.phase for s in fleet.svc.slots} == {Phase.ARRIVED}
+
+
+async def test_the_tick_schedule_follows_a_vehicle_clock_that_fell_back() -> None:
+    """Issue 4 (S6 in PX4): after a pause the loop ticks on a projection of the vehicles'
+    clock; when their telemetry then shows less time passed (a simulator that slipped with
+    the host), the next tick is due a period after their clock, not at the projected time
+    (waiting for it left the aircraft 0.3 s of flight without a setpoint)."""
+    fleet = FakeFleet()
+    svc = fleet.svc
+    ticks: list[float] = []  # the vehicles' time_boot_ms (s) last sent when a tick ran
+    clock = {"tb": 0.0}
+
+    def tick(wall: float) -> None:
+        ticks.append(clock["tb"])
+
+    svc._tick = tick  # type: ignore[method-assign]  # the schedule only, no law
+
+    async def vehicles() -> None:
+        """Five aircraft at 100 Hz of vehicle time (scale 1) whose clock stops for 0.3 s."""
+        for step in range(90):
+            if step == 40:
+                await asyncio.sleep(0.3)  # silent, and their clock does not advance
+            clock["tb"] = step / 100.0
+            for k in range(5):
+                fleet.position(k, step * 10, float(k), 0.01 * step)
+            await asyncio.sleep(0.01)
+
+    loop = asyncio.create_task(svc._control_loop())
+    try:
+        await vehicles()
+    finally:
+        loop.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await loop
+    after = [t for t in ticks if t >= 0.40]  # ticks once the clock ran again (at 0.40 s)
+    # a period is 0.05 s: ticks resume within two of the clock's restart, and keep the rate
+    assert after and after[0] <= 0.40 + 0.1, after[:3]
+    assert len(after) >= 0.8 * (0.89 - 0.40) / 0.05, after
+    assert svc.stats.clock_fallbacks >= 1
