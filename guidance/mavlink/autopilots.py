@@ -110,19 +110,6 @@ class UnsupportedAutopilot(LinkError):
         )
 
 
-class AutopilotMismatch(LinkError):
-    """The mission names one autopilot, the aircraft's HEARTBEAT another."""
-
-    def __init__(self, aircraft: str, expected: AutopilotKind, found: AutopilotKind) -> None:
-        self.aircraft = aircraft
-        self.expected = expected
-        self.found = found
-        super().__init__(
-            f"aircraft {aircraft}: the mission says autopilot {expected.value}, but its "
-            f"HEARTBEAT says {found.value}"
-        )
-
-
 def detect_autopilot(system_id: int, autopilot: int, mav_type: int) -> AutopilotKind:
     """The adapter for a HEARTBEAT's autopilot field; UnsupportedAutopilot otherwise."""
     if autopilot == mavlink.MAV_AUTOPILOT_PX4:

@@ -1,6 +1,6 @@
 """MavlinkLink: one endpoint (socket or serial line) that may carry many systems.
 
-Implements /tmp/team/LINK_API.md. Refinements of that contract (same shape):
+The link's API:
 - `MavlinkLink.open(url, ...)` accepts a `ConnectionUrl` or a string and returns the link,
   which is its own async context manager (`async with MavlinkLink.open(u) as link:`);
   `await link.start()` / `await link.close()` do the same by hand. After a close the link
@@ -106,7 +106,7 @@ class LinkStats:
     echoes_dropped: int = 0
     systems: dict[int, SystemStats] = field(default_factory=dict)
 
-    # flat views, as LINK_API.md names them
+    # flat views of the transport's counters (`link.stats.bad_frames`)
     @property
     def rx_messages(self) -> int:
         return self.counters.rx_messages
