@@ -141,7 +141,7 @@ class SimServer:
         seed: int | None = None,
         signing_key: bytes | None = None,
         truth_rate_hz: float = 10.0,
-        max_catchup_s: float = 0.025,
+        max_catchup_s: float = 0.03,
     ) -> None:
         self.mission = mission
         sim = mission.sim
@@ -152,13 +152,16 @@ class SimServer:
             raise SimConfigError(
                 mission.source, "max_catchup_s", f"seconds > 0, got {max_catchup_s!r}"
             )
-        # A host stall longer than this (wall seconds) slips the simulated clock instead of
-        # being caught up, so the aircraft do not fly through it on their last setpoints.
-        # A loaded or virtualised host pauses every process at once (the build VM: 20-100 ms
-        # a few times a second, on both vCPUs together), the service with the simulator; a
-        # lockstep SITL's clock stops with its host, and so does this one's. Caught up, the
-        # pause was up to 0.3 s of flight at 3x on a stale setpoint: at the paper's scale
-        # more than the 0.25 m safety margin.
+        # After a host stall at most this much flight (vehicle seconds) is caught up; the rest
+        # of the stall slips the simulated clock, so the aircraft do not fly through it on
+        # their last setpoints. A loaded or virtualised host pauses every process at once (the
+        # build VM: 20-100 ms a few times a second, on both vCPUs together), the service with
+        # the simulator; a lockstep SITL's clock stops with its host, and so does this one's.
+        # Caught up, the pause was up to 0.3 s of flight at 3x on a stale setpoint: at the
+        # paper's scale more than the 0.25 m safety margin. The cap is in flight time, not
+        # wall time: accelerated time must not magnify the test host's pauses (a cap of 25 ms
+        # of wall time was 75 ms of flight at 3x, and with the wake-ups that followed S6's
+        # aircraft flew 0.1-0.25 s between two ticks at 4 m/s, 4 margin misses in 250 runs).
         self.max_catchup_s = float(max_catchup_s)
         self.dt = sim.physics_dt_s
         self.seed = sim.seed if seed is None else seed
@@ -378,10 +381,8 @@ class SimServer:
         loop = asyncio.get_running_loop()
         min_period = float(np.min(self._default_period))
         tick = max(0.0005, min(self.dt, min_period) / self.speed)
-        # at most max_catchup_s of wall time (and 0.2 s of flight) per wake-up, then slip
-        max_steps = max(
-            1, min(int(0.2 / self.dt), int(self.max_catchup_s * self.speed / self.dt + 1e-9))
-        )
+        # at most max_catchup_s of flight per wake-up, then slip
+        max_steps = max(1, min(int(0.2 / self.dt), int(self.max_catchup_s / self.dt + 1e-9)))
         next_wake = loop.time()
         while not self._stop:
             target = (loop.time() - self._wall0) * self.speed

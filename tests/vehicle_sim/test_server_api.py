@@ -219,15 +219,16 @@ async def test_a_host_stall_slips_the_simulated_clock_instead_of_flying_through_
 
     port = free_udp_port()
     m = parse_sim_mission(mission(port), "test")
-    async with SimServer(m, speed=4.0, max_catchup_s=0.025) as sim:
+    async with SimServer(m, speed=4.0, max_catchup_s=0.03) as sim:
         await asyncio.sleep(0.2)
         t0, overruns = sim.state.t, sim.overruns
         time.sleep(0.5)  # the whole process stalls (as a VM pause does), the sim included
         await asyncio.sleep(0.05)
         t1 = sim.state.t
-    # caught up: at most 25 ms of wall time (0.1 s of flight at 4x) plus the 50 ms of
-    # normal running; flying through it would have been 2.2 s
-    assert t1 - t0 < 4.0 * (0.025 + 0.05) + 0.05, t1 - t0
+    # caught up: at most 30 ms of flight (the cap is in flight time, whatever the speed) plus
+    # the 50 ms of normal running (0.2 s of flight at 4x); flying through it would have been
+    # 2.2 s, and a cap of 30 ms of wall time 0.12 s
+    assert t1 - t0 < 0.03 + 4.0 * 0.05 + 0.05, t1 - t0
     assert sim.overruns > overruns
 
 
