@@ -5,7 +5,8 @@ offline over several seeds with a degraded observation (guidance/simulate.py's m
 `pos2cm` = 2 cm Gaussian position noise; `wire` = that plus 1 deg heading noise; `aged` =
 the wire plus a one-control-tick observation delay; `stalls` = the wire plus host stalls
 (no tick for up to 0.2 s, 0.5 a flight second, every aircraft on its last setpoint);
-`slipped` = the same with stalls up to 75 ms (what the simulator's slipping clock leaves).
+`slipped` = the same with stalls up to 75 ms (what the simulator's slipping clock left
+with a 25 ms wall-time cap at 3x; its cap is now 30 ms of flight).
 Each run is judged by the full acceptance of its case (acceptance_failures); the table
 gives the pass count per case and setting and the first failure reasons.
 

@@ -80,8 +80,9 @@ NOISE_SETTINGS: dict[str, dict[str, Any]] = {
         "stall_rate_hz": 0.5,
         "stall_max_s": 0.2,
     },
-    # what is left of them since the simulator's clock slips with a host pause longer than
-    # 25 ms of wall time (vehicle_sim.server, max_catchup_s): up to 75 ms of flight at 3x
+    # what was left of them once the simulator's clock slipped with a host pause longer than
+    # 25 ms of wall time: up to 75 ms of flight at 3x (its cap is now 30 ms of flight,
+    # vehicle_sim.server max_catchup_s: this setting is the harsher of the two)
     "slipped": {
         "position_noise_m": 0.02,
         "heading_noise_rad": math.radians(1.0),

@@ -107,14 +107,17 @@ def acceptance_misses(sid: str, flight: Any) -> dict[str, str]:
 # their last heading while station keeping (core keep_arrived). Measured since d52e2ba, in
 # loops of the same flights: S1-px4 50 of 50, S4-px4 61 of 61, S4-ardupilot 124 of 126 (the
 # last 80 all), S6-px4 see below.
-# Known defect (issue 4, open): S6 in PX4 misses now and then without a contact. On the day's
-# last code: inside the safety margin m_s in 2 runs of 73 (c_min 0.06 and 0.09 m against 0.25
-# m): both times uav3, flying east along row 2 at 4 m/s, turned north into the o4-o5 gap late
-# and its arc bulged toward o5, with 0.13-0.18 s between two ticks (host pauses) in the turn;
-# and once an aircraft in at 17.2 s against 15 s (bench/bench_flights.py). Those two figures
-# are reported as an expected failure (XFAIL) after every other assertion has held; a
-# contact or any other miss still fails the test.
-KNOWN_MISSES: dict[tuple[str, str], set[str]] = {("S6", "px4"): {"c_min", "arrive_by"}}
+# Known defect (issue 4, open): S6 in PX4 misses now and then. Its margin misses were host
+# pauses: the tick schedule waited 0.3 s for a projected vehicle clock (c_min 0.06 and 0.09
+# m in 2 of 73 runs; fixed in 15c57ff), then the simulator's catch-up after a pause, capped
+# in wall time, flew 0.1-0.25 s between two ticks at 3x (c_min 0.21-0.24 m in 4 of 250;
+# capped in flight time since b2be414). In 250 runs since: no margin miss; an aircraft in
+# late twice (15.2 s; 17.8 and 19.4 s, against 15 s; in those recorded before, uav3 circled
+# at 1 m/s west of row 1's left gap as E1's passage choice changed round the circle) and one
+# contact (uav1 with uav5 near the target, 0.18 m). A late arrival is reported as an
+# expected failure (XFAIL) after every other assertion has held; a contact, or any other
+# miss, fails the test.
+KNOWN_MISSES: dict[tuple[str, str], set[str]] = {("S6", "px4"): {"arrive_by"}}
 PARAMS = [
     pytest.param(
         sid,
