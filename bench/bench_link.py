@@ -139,7 +139,7 @@ def main() -> None:
         f"Command: `.venv/bin/python bench/bench_link.py --repeat {args.repeat} "
         f"--count {args.count}`; Python {platform.python_version()}, "
         f"{os.cpu_count()} CPUs, load average {load:.2f} at start"
-        + (" (other helpers' work was loading the machine)" if load > 0.5 else ""),
+        + (" (other work was loading the machine)" if load > 0.5 else ""),
         "",
         "| codec (GLOBAL_POSITION_INT, one frame per call) | msgs/s (median) |",
         "| --- | --- |",

@@ -63,7 +63,7 @@ def main() -> int:
                 f"Command: `{cmd}`; missions/paper-fig8-obstacles.yaml, 5 aircraft, 20 Hz "
                 "control, 0.01 s physics, until all arrived; process start and file parsing "
                 f"excluded; {args.repeat} runs after a warm-up; {os.cpu_count()} CPUs, load "
-                f"average {load:.2f} at the end (other helpers' work shares the machine). "
+                f"average {load:.2f} at the end. "
                 f"Target <= {TARGET_S} s (paper: 0.35 s on an i5).\n\n"
                 "| method | median s | best s | ticks | simulated s | us per tick "
                 "(law + 5 physics steps) | |\n| --- | --- | --- | --- | --- | --- | --- |\n"

@@ -150,7 +150,7 @@ def main() -> int:
                 f"FW plant, moving reference; observation noise {args.noise} m position, "
                 f"{args.heading_noise_deg} deg heading; {wall:.0f} s wall on "
                 f"{os.cpu_count()} CPUs, load "
-                f"average {load:.2f} at the end (other helpers' work shares the machine).\n\n"
+                f"average {load:.2f} at the end.\n\n"
                 "| method | success | collisions | median path length (per-field median "
                 "over aircraft) | mean arrived | worst clearance | failed fields |\n"
                 "| --- | --- | --- | --- | --- | --- | --- |\n" + "\n".join(rows) + "\n"

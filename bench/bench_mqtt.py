@@ -433,7 +433,7 @@ def report(rows1: list[dict[str, Any]], rows2: list[dict[str, Any]], argv: list[
         f"Command: `.venv/bin/python bench/bench_mqtt.py {' '.join(argv)}`; Python "
         f"{platform.python_version()}, {os.cpu_count()} CPUs, uvloop, mosquitto "
         f"(Debian package), load average {load:.2f} at the end"
-        + (" (other helpers' work was loading the machine)" if load > 0.5 else "")
+        + (" (other work was loading the machine)" if load > 0.5 else "")
         + (f"; the benchmark ran at nice {os.nice(0)}" if os.nice(0) else ""),
         "",
         f"One state message for 100 aircraft: {len(payload):,} bytes, {enc_us:.0f} us to "

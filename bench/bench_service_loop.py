@@ -187,7 +187,7 @@ def main() -> None:
         f"## bench_service_loop.py — {now}",
         "",
         f"Command: `{cmd}`; Python {platform.python_version()}, {os.cpu_count()} CPUs, load "
-        f"average {load0:.2f} at start ({'other helpers were loading the machine' if load0 > 0.5 else 'idle'}); "  # noqa: E501
+        f"average {load0:.2f} at start ({'other work was loading the machine' if load0 > 0.5 else 'idle'}); "  # noqa: E501
         "uvloop; simulator in its own process (`vehicle-sim --count N`, real time, 50 Hz "
         "telemetry per aircraft); window of "
         f"{args.seconds:g} s after every aircraft is under the law.",

@@ -50,7 +50,7 @@ def main() -> None:
         f.write(
             "`.venv/bin/python bench/bench_sim_physics.py`: guidance_commands + fw_step +"
             " ContactChecker (10 obstacles), all N aircraft per step, median of 5 x 1 s."
-            f" Load average {load:.1f}: other helpers' tests shared the 2 cores.\n\n"
+            f" Load average {load:.1f}.\n\n"
             "| N | steps/s |\n| --- | --- |\n"
         )
         for n, med in rows:

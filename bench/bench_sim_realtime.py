@@ -113,7 +113,7 @@ def main() -> None:
             " and ATTITUDE per aircraft, LOCAL_POSITION_NED at 10 Hz, plus the 1-4 Hz streams;"
             " 20 Hz position setpoints into every aircraft from a separate load process (uvloop);"
             f" {wall:.0f} s measured after 1 s warm-up. Load average"
-            f" {load:.1f}: other helpers' work shared the 2 cores.\n\n"
+            f" {load:.1f}.\n\n"
         )
         f.write(f"- CPU of the simulator process: {cpu * 100:.1f} % of one core (target < 50 %)\n")
         f.write(f"- real-time factor: {rtf:.3f}; messages sent {tx:,}, setpoints handled {rx:,}\n")

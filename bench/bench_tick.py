@@ -180,8 +180,7 @@ def main() -> int:
             fh.write(
                 f"\n## Control tick (core + kinematics), {dt.datetime.now():%Y-%m-%d %H:%M}\n\n"
                 f"Command: `{cmd}`; {platform.processor() or platform.machine()}, "
-                f"{os.cpu_count()} CPUs, load average {load:.2f} at the start "
-                "(other helpers' work shares the machine).\n\n"
+                f"{os.cpu_count()} CPUs, load average {load:.2f} at the start.\n\n"
                 "| N | M | median us/tick | target us | | aircraft in an E1 episode (last tick) |\n"
                 "| --- | --- | --- | --- | --- | --- |\n" + "\n".join(rows) + "\n"
             )
