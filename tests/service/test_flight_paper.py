@@ -111,7 +111,7 @@ def acceptance_misses(sid: str, flight: Any) -> dict[str, str]:
 # pauses: the tick schedule waited 0.3 s for a projected vehicle clock (c_min 0.06 and 0.09
 # m in 2 of 73 runs; fixed in 15c57ff), then the simulator's catch-up after a pause, capped
 # in wall time, flew 0.1-0.25 s between two ticks at 3x (c_min 0.21-0.24 m in 4 of 250;
-# capped in flight time since b2be414). In 250 runs since: no margin miss; an aircraft in
+# capped in flight time since b2be414). In 400 runs since: no margin miss; an aircraft in
 # late twice (15.2 s; 17.8 and 19.4 s, against 15 s; in those recorded before, uav3 circled
 # at 1 m/s west of row 1's left gap as E1's passage choice changed round the circle) and one
 # contact (uav1 with uav5 near the target, 0.18 m). A late arrival is reported as an
