@@ -73,6 +73,10 @@ MAV_SEVERITY_WARNING = 4
 MAV_SEVERITY_INFO = 6
 
 
+# wall seconds of lateness a wake-up always catches up (see SimServer._run)
+JITTER_WALL_S = 0.01
+
+
 @dataclass(frozen=True, slots=True)
 class Truth:
     """Ground truth of every aircraft at simulated time t (copies; ENU, SI)."""
@@ -381,8 +385,12 @@ class SimServer:
         loop = asyncio.get_running_loop()
         min_period = float(np.min(self._default_period))
         tick = max(0.0005, min(self.dt, min_period) / self.speed)
-        # at most max_catchup_s of flight per wake-up, then slip
-        max_steps = max(1, min(int(0.2 / self.dt), int(self.max_catchup_s / self.dt + 1e-9)))
+        # at most max_catchup_s of flight per wake-up, then slip; but never less than
+        # JITTER_WALL_S of wall time, the host's ordinary scheduling jitter, which is caught
+        # up whatever the speed (at 10x a 30 ms cap was 3 ms of wall time, and under a full
+        # test run the clock kept only 78 % of its pace)
+        cap_s = max(self.max_catchup_s, JITTER_WALL_S * self.speed)
+        max_steps = max(1, min(int(0.2 / self.dt), int(cap_s / self.dt + 1e-9)))
         next_wake = loop.time()
         while not self._stop:
             target = (loop.time() - self._wall0) * self.speed

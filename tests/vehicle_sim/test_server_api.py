@@ -15,7 +15,7 @@ from pymavlink.dialects.v20 import common as c
 from tests.vehicle_sim.conftest import Gcs, free_udp_port, sim_and_gcs
 from vehicle_sim.autopilot import MAV_RESULT_ACCEPTED, MAV_RESULT_UNSUPPORTED
 from vehicle_sim.mission_file import parse_sim_mission
-from vehicle_sim.server import SimServer
+from vehicle_sim.server import JITTER_WALL_S, SimServer
 
 
 def mission(port: int, flavour: str = "ardupilot", **sim: Any) -> dict[str, Any]:
@@ -225,10 +225,11 @@ async def test_a_host_stall_slips_the_simulated_clock_instead_of_flying_through_
         time.sleep(0.5)  # the whole process stalls (as a VM pause does), the sim included
         await asyncio.sleep(0.05)
         t1 = sim.state.t
-    # caught up: at most 30 ms of flight (the cap is in flight time, whatever the speed) plus
-    # the 50 ms of normal running (0.2 s of flight at 4x); flying through it would have been
-    # 2.2 s, and a cap of 30 ms of wall time 0.12 s
-    assert t1 - t0 < 0.03 + 4.0 * 0.05 + 0.05, t1 - t0
+    # caught up: at most 30 ms of flight, or the 10 ms of wall time of ordinary jitter if that
+    # is more (40 ms of flight at 4x), plus the 50 ms of normal running (0.2 s of flight);
+    # flying through it would have been 2.2 s, and a cap of 30 ms of wall time 0.12 s
+    cap = max(0.03, JITTER_WALL_S * 4.0)
+    assert t1 - t0 < cap + 4.0 * 0.05 + 0.05, t1 - t0
     assert sim.overruns > overruns
 
 
