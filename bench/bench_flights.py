@@ -24,14 +24,14 @@ import time
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "RESULTS.md"
 sys.path.insert(0, str(ROOT))
 
 from tests.service.conftest import MISSIONS, fly_sim  # noqa: E402
+from tests.service.test_flight_faults import LOSSY_LINK  # noqa: E402
 from tests.service.test_flight_paper import CASES, acceptance_misses  # noqa: E402
+from tests.service.test_flight_takeoff import write_takeoff_mission  # noqa: E402
 
 FLAVOURS = ("px4", "ardupilot")
 DEFAULT = ["S1-px4", "S4-px4", "S4-ardupilot", "S6-px4", "lossy", "takeoff-px4"]
@@ -40,7 +40,7 @@ DEFAULT = ["S1-px4", "S4-px4", "S4-ardupilot", "S6-px4", "lossy", "takeoff-px4"]
 async def fly_lossy() -> dict[str, str]:
     async def during(service: Any, sim: Any) -> None:
         for a in sim.ids:
-            sim.inject_fault(a, loss=0.10, latency_s=0.05, jitter_s=0.02)
+            sim.inject_fault(a, **LOSSY_LINK)
 
     f = await fly_sim("paper-fig8-obstacles.yaml", "px4", during=during, command_retries=5)
     m, prm = f.metrics, f.config.scenario.params
@@ -72,12 +72,7 @@ async def run(case: str, runs: int, workdir: Path) -> tuple[int, list[str]]:
     passed, why = 0, []
     takeoff = workdir / "takeoff.yaml"
     if case.startswith("takeoff-"):
-        # the mission of test_flight_takeoff: the formation mission from the ground
-        d = yaml.safe_load((MISSIONS / "paper-fig7-formation.yaml").read_text())
-        d["sim"]["start_on_ground"] = True
-        d["takeoff"] = {"enabled": True, "altitude_m": 20.0}
-        d["altitude_m"] = 20.0
-        takeoff.write_text(yaml.safe_dump(d))
+        write_takeoff_mission(MISSIONS, takeoff)  # the mission of test_flight_takeoff
     for k in range(runs):
         if case == "lossy":
             misses = await fly_lossy()

@@ -34,13 +34,17 @@ async def wait_for(cond: Any, timeout_s: float = 60.0, step_s: float = 0.02) -> 
 # obstacle: its reversing turn predicted on across the latency). With core keep_arrived,
 # D22 giving way to E4, the clear-moment hand-back and the prediction not past the heading
 # last sent: 60 of 60 clean, c_min 0.42-0.74 m, s_min 0.24-0.94 m.
+# the faults of the lossy-links flight on every link (also bench/bench_flights.py's `lossy`)
+LOSSY_LINK = {"loss": 0.10, "latency_s": 0.05, "jitter_s": 0.02}
+
+
 async def test_lossy_late_links_obstacle_mission_completes_without_collision(fly: Any) -> None:
     """S1 with 10 % loss and 50 +- 20 ms latency (simulated time) on every link, both ways."""
     seen: dict[str, Any] = {}
 
     async def during(service: Any, sim: Any) -> None:
         for a in sim.ids:
-            sim.inject_fault(a, loss=0.10, latency_s=0.05, jitter_s=0.02)
+            sim.inject_fault(a, **LOSSY_LINK)
         await wait_for(lambda: service.law is not None)
         await wait_for(lambda: service.t_s > 3.0)
         seen["stats"] = {a: sim.stats(a) for a in sim.ids}
