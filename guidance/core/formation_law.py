@@ -42,7 +42,8 @@ Where this departs from or extends the spec (each found by a failing case, see c
 - D22's freeze of an arrived aircraft is the offline runner's; with `keep_arrived` (the
   service's station keeping) it stays under the law and moving for the others;
 - E6 (FW): a commanded heading into an obstacle's limit circle nearer than the turn radius
-  plus `guard_react_s` of flight is turned to the circle's tangent (obstacle_guard);
+  plus `guard_react_s` of flight is turned to the circle's tangent (obstacle_guard), on a
+  side latched while the aircraft stays within reach of that obstacle (LawState.guard_latch);
 - u is capped by norm at U_ABS_MAX before the saturations (numerics only).
 E1's refinements, E4 and E5 act in `ltm-apf` only: `apf` and `ltm-literal` fly bit for bit
 as before them.
@@ -685,6 +686,9 @@ class LawState:
     sep_side: IntArray  # (N, N)
     # E1 passage held per aircraft (kind, bound a, bound b; -1 none): robustness hysteresis
     e1_pick: IntArray  # (N, 3)
+    # E6 side latched per aircraft (obstacle index in the tick's list as e1_pick's bounds,
+    # +1 left / -1 right; -1, 0 none)
+    guard_latch: IntArray  # (N, 2)
 
 
 _D = TypeVar("_D")
@@ -1124,6 +1128,8 @@ class GuidanceLaw:
         for a in (self._all_active, self._all_index, self._no_subgoal, self._no_bounds):
             a.setflags(write=False)
         self._no_pick.setflags(write=False)
+        self._no_latch = np.tile(np.array([-1, 0], dtype=np.intp), (n, 1))
+        self._no_latch.setflags(write=False)
 
     def with_formation(self, formation: Formation) -> GuidanceLaw:
         """The same law for a changed target, offsets or graph (same number of aircraft)."""
@@ -1174,6 +1180,7 @@ class GuidanceLaw:
             source_leader=f.leader,
             sep_side=np.zeros((n, n), dtype=np.intp),
             e1_pick=np.full((n, 3), -1, dtype=np.intp),
+            guard_latch=self._no_latch,
         )
 
     def _check_q(self, q: FloatArray) -> FloatArray:
@@ -1622,6 +1629,7 @@ class GuidanceLaw:
                 )  # direction kept
 
         # kinematics (eqs 16-19)
+        guard_latch = self._no_latch
         if self.plant == Plant.FW:
             heading, speed = fw_command(
                 u,
@@ -1646,9 +1654,10 @@ class GuidanceLaw:
             )
             if ltm_apf and prm.guard_react_s > 0.0 and pairs.k:
                 # E6: no heading into a limit circle too near to turn away from
-                heading, _ = guard.guard_headings(
-                    heading, psi, v, pairs, d_lim, ctrl, lim, prm.guard_react_s
-                )
+                heading, _, guard_latch = guard.guard_headings(
+                    heading, psi, v, pairs, d_lim, ctrl, lim, prm.guard_react_s,
+                    state.guard_latch,
+                )  # fmt: skip
             setpoint = Setpoint(heading, speed, _full(n, self.altitude_m))
         else:
             norm = np.sqrt(np.sum(u * u, axis=1))
@@ -1685,6 +1694,7 @@ class GuidanceLaw:
             source_leader=f.leader,
             sep_side=sep_side,
             e1_pick=e1_pick,
+            guard_latch=guard_latch,
         )
         diag = _build(
             Diagnostics,

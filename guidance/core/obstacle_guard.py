@@ -14,7 +14,13 @@ circle: if the commanded heading points into the circle's cone seen from the air
 (within asin(d_lim / z) of the bearing to the centre), it is turned to the nearer edge of
 the cone, the side the command already leans to (exactly at the bearing: the side the
 aircraft's own heading leans to, then left). Of several such pairs the nearest decides.
-Pure numpy, no state; ltm-apf and the FW plant only (formation_law).
+The side is latched per aircraft for that obstacle while the aircraft stays within reach of
+it: chosen afresh each tick, it chattered. Under a tick of observation delay the heading
+the law saw zigzagged across the bearing, the command's lean followed it, and the two
+tangents were commanded in turn (+-50 deg, tick by tick) while the aircraft, whose heading
+only swung between them, flew on into the circle (S6 offline, `aged`: uav1 into o1 at
+-0.37 m). Pure numpy, the latch is the caller's state; ltm-apf and the FW plant only
+(formation_law).
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ from guidance.core.params import Limits
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+IntArray = NDArray[np.intp]
 
 
 def guard_headings(
@@ -39,16 +46,20 @@ def guard_headings(
     ctrl: BoolArray,
     limits: Limits,
     react_s: float,
-) -> tuple[FloatArray, BoolArray]:
-    """E6: the setpoint headings with the guard applied, and which aircraft it turned.
+    latch: IntArray | None = None,
+) -> tuple[FloatArray, BoolArray, IntArray]:
+    """E6: the setpoint headings with the guard applied, which aircraft it turned, the latch.
 
     pairs: the aircraft-obstacle pairs of the tick (d = q_i - c_o, z = |d|); d_lim per
-    obstacle. Headings of aircraft not under control are left as they are.
+    obstacle. Headings of aircraft not under control are left as they are. latch: (N, 2)
+    obstacle and side (+1 left / -1 right; -1, 0: none) from the tick before (None: none);
+    returned updated: kept while that pair is within reach, set where the guard turns.
     """
     n = heading.shape[0]
     turned = np.zeros(n, dtype=bool)
+    none = np.tile(np.array([-1, 0], dtype=np.intp), (n, 1))
     if pairs.k == 0:
-        return heading, turned
+        return heading, turned, none
     room = pairs.z - d_lim[pairs.o]
     # first against the reach at v_max (R(v) = max(v / w_max, R_min, v^2 / n_max) grows with
     # v): in flight clear of obstacles no pair is near and this is all the guard costs
@@ -56,12 +67,19 @@ def guard_headings(
     r_hi = max(v_hi / limits.w_max_rad_s, limits.r_min_m, v_hi * v_hi / limits.n_max_m_s2)
     cand = np.flatnonzero(room < r_hi + v_hi * react_s)
     if cand.size == 0:
-        return heading, turned
+        return heading, turned, none
     ve = np.minimum(np.maximum(v[pairs.i[cand]], limits.v_min_m_s), v_hi)
     reach = ve / turn_rate_limit(ve, limits) + ve * react_s
     near = cand[(room[cand] < reach) & ctrl[pairs.i[cand]]]
     if near.size == 0:
-        return heading, turned
+        return heading, turned, none
+    # the latch of the tick before, kept where its pair is still within reach
+    out_latch = none
+    if latch is not None and np.any(latch[:, 1] != 0):
+        kept = latch[pairs.i[near], 0] == pairs.o[near]
+        if np.any(kept):
+            out_latch = none.copy()
+            out_latch[pairs.i[near][kept]] = latch[pairs.i[near][kept]]
     i = pairs.i[near]
     d = pairs.d[near]
     z = np.maximum(pairs.z[near], 1e-12)
@@ -70,16 +88,22 @@ def guard_headings(
     rel = wrap(heading[i] - bearing)
     inside = np.abs(rel) < half
     if not np.any(inside):
-        return heading, turned
+        return heading, turned, out_latch
     i, bearing, half, rel = i[inside], bearing[inside], half[inside], rel[inside]
+    o = pairs.o[near][inside]
     room_in = room[near][inside]
     # the nearest pair of each aircraft decides: the first of each aircraft's run, by room
     order = np.lexsort((room_in, i))
     first = order[np.r_[True, i[order][1:] != i[order][:-1]]]
-    i, bearing, half, rel = i[first], bearing[first], half[first], rel[first]
+    i, bearing, half, rel, o = i[first], bearing[first], half[first], rel[first], o[first]
     own = wrap(psi[i] - bearing)
-    side = np.where(rel > 0.0, 1.0, np.where(rel < 0.0, -1.0, np.where(own < 0.0, -1.0, 1.0)))
+    side = np.where(rel > 0.0, 1, np.where(rel < 0.0, -1, np.where(own < 0.0, -1, 1)))
+    held = (out_latch[i, 0] == o) & (out_latch[i, 1] != 0)
+    side = np.where(held, out_latch[i, 1], side)
     out = heading.copy()
     out[i] = wrap(bearing + side * half)
     turned[i] = True
-    return out, turned
+    out_latch = out_latch.copy() if out_latch is not none else none
+    out_latch[i, 0] = o
+    out_latch[i, 1] = side
+    return out, turned, out_latch

@@ -24,7 +24,22 @@ def guard(
     d_lim: np.ndarray = D_LIM,
     ctrl: list[bool] | None = None,
     psi: list[float] | None = None,
+    latch: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
+    out, turned, _ = guard_latched(q, heading, v, centre, d_lim, ctrl, psi, latch)
+    return out, turned
+
+
+def guard_latched(
+    q: list[list[float]],
+    heading: list[float],
+    v: list[float],
+    centre: list[list[float]] | None = None,
+    d_lim: np.ndarray = D_LIM,
+    ctrl: list[bool] | None = None,
+    psi: list[float] | None = None,
+    latch: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     qa = np.array(q, dtype=np.float64)
     c = np.array(centre if centre is not None else [[4.0, 0.0]], dtype=np.float64)
     pairs = near_pairs(qa, c, 5.0)
@@ -38,6 +53,7 @@ def guard(
         np.array(ctrl if ctrl is not None else [True] * n),
         LIM,
         0.1,
+        latch,
     )
 
 
@@ -64,6 +80,31 @@ def test_exactly_at_the_centre_the_aircraft_own_heading_picks_the_side_then_left
     assert out[0] == pytest.approx(-half)
     out, _ = guard([[x, 0.0]], [0.0], [2.0], psi=[0.0])
     assert out[0] == pytest.approx(half)
+
+
+def test_the_side_is_latched_while_the_obstacle_is_within_reach() -> None:
+    v = 2.0
+    x = 4.0 - 1.25 - 0.5 * reach(v)
+    half = math.asin(1.25 / (4.0 - x))
+    out, _, latch = guard_latched([[x, 0.0]], [0.05], [v])  # leans left: the left edge
+    assert out[0] == pytest.approx(half)
+    assert latch.tolist() == [[0, 1]]
+    # the next tick the command leans right: with the latch the left edge still, without
+    # it the right one (the chatter between the two tangents the latch is for)
+    out, _, latch2 = guard_latched([[x, 0.0]], [-0.05], [v], latch=latch)
+    assert out[0] == pytest.approx(half) and latch2.tolist() == [[0, 1]]
+    out, _, _ = guard_latched([[x, 0.0]], [-0.05], [v])
+    assert out[0] == pytest.approx(-half)
+    # a command clear of the cone is left alone, and the latch kept while within reach
+    out, turned, latch3 = guard_latched([[x, 0.0]], [1.2], [v], latch=latch)
+    assert not turned[0] and out[0] == 1.2 and latch3.tolist() == [[0, 1]]
+    # out of reach the latch is dropped: the next time the side is chosen afresh
+    far = 4.0 - 1.25 - 1.5 * reach(v)
+    _, turned, latch4 = guard_latched([[far, 0.0]], [-0.05], [v], latch=latch)
+    assert not turned[0] and latch4.tolist() == [[-1, 0]]
+    # a latch for another obstacle does not bind this one
+    out, _, latch5 = guard_latched([[x, 0.0]], [-0.05], [v], latch=np.array([[3, 1]]))
+    assert out[0] == pytest.approx(-half) and latch5.tolist() == [[0, -1]]
 
 
 def test_no_turn_when_far_outside_the_cone_or_not_under_control() -> None:
@@ -124,3 +165,42 @@ def test_s6_under_noise_keeps_the_margin_with_the_guard_and_not_without() -> Non
     assert not acceptance_failures("S6", guarded), acceptance_failures("S6", guarded)
     assert guarded.metrics["min_clearance_m"] >= 0.25
     assert bare.metrics["min_clearance_m"] < 0.25, bare.metrics["min_clearance_m"]
+
+
+def test_s6_with_a_tick_of_delay_keeps_off_row_1_with_the_latch_and_not_without(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # seed 17 of the aged setting (a whole control tick of observation delay): uav1 5 m out
+    # with row 1's head-on obstacle on its nose. Chosen afresh each tick, the guard's side
+    # followed the zigzag of the delayed heading and commanded the two tangents in turn;
+    # the aircraft flew on between them into o1 (clearance -0.37 m)
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "acceptance"))
+    from paper_flights import NOISE_SETTINGS, Run, acceptance_failures
+
+    from guidance.core import obstacle_guard
+    from guidance.core.params import Method
+    from guidance.metrics import compute_metrics
+    from guidance.mission import load_mission
+    from guidance.simulate import simulate
+
+    mission = Path(__file__).resolve().parents[2] / "missions" / "paper-fig13-multi-obstacle.yaml"
+    m = load_mission(mission)
+    sc = m.to_scenario(method=Method.LTM_APF)
+
+    def fly() -> Run:
+        traj = simulate(sc, seed=17, **NOISE_SETTINGS["aged"])
+        return Run(sc, traj, compute_metrics(sc, traj, obstacle_ids=m.obstacle_ids()))
+
+    latched = fly()
+    assert not acceptance_failures("S6", latched), acceptance_failures("S6", latched)
+    original = obstacle_guard.guard_headings
+
+    def unlatched(*args: object, **kwargs: object) -> object:
+        return original(*args[:8], None)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(obstacle_guard, "guard_headings", unlatched)
+    bare = fly()
+    assert bare.metrics["min_clearance_m"] < 0.0, bare.metrics["min_clearance_m"]
