@@ -170,10 +170,11 @@ def test_s6_under_noise_keeps_the_margin_with_the_guard_and_not_without() -> Non
 def test_s6_with_a_tick_of_delay_keeps_off_row_1_with_the_latch_and_not_without(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    # seed 17 of the aged setting (a whole control tick of observation delay): uav1 5 m out
-    # with row 1's head-on obstacle on its nose. Chosen afresh each tick, the guard's side
-    # followed the zigzag of the delayed heading and commanded the two tangents in turn;
-    # the aircraft flew on between them into o1 (clearance -0.37 m)
+    # seed 75 of the aged setting (a whole control tick of observation delay): the leader
+    # into row 1's left gap with o2 on its nose. Chosen afresh each tick, the guard's side
+    # followed the zigzag of the delayed heading and commanded the two tangents in turn
+    # (+-60 deg and growing); the aircraft flew on between them into o2 (clearance -0.59 m;
+    # before the E1 hold's progress weight, seed 17 did the same into o1)
     import sys
     from pathlib import Path
 
@@ -191,7 +192,7 @@ def test_s6_with_a_tick_of_delay_keeps_off_row_1_with_the_latch_and_not_without(
     sc = m.to_scenario(method=Method.LTM_APF)
 
     def fly() -> Run:
-        traj = simulate(sc, seed=17, **NOISE_SETTINGS["aged"])
+        traj = simulate(sc, seed=75, **NOISE_SETTINGS["aged"])
         return Run(sc, traj, compute_metrics(sc, traj, obstacle_ids=m.obstacle_ids()))
 
     latched = fly()
