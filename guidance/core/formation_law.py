@@ -1672,10 +1672,12 @@ class GuidanceLaw:
             )
             if ltm_apf and prm.guard_react_s > 0.0 and pairs.k:
                 # E6: no heading into a limit circle too near to turn away from
-                heading, _, guard_latch = guard.guard_headings(
+                heading, _, latched = guard.guard_headings(
                     heading, psi, v, pairs, d_lim, ctrl, lim, prm.guard_react_s,
-                    state.guard_latch,
+                    None if state.guard_latch is self._no_latch else state.guard_latch,
                 )  # fmt: skip
+                if latched is not None:
+                    guard_latch = latched
             setpoint = Setpoint(heading, speed, _full(n, self.altitude_m))
         else:
             norm = np.sqrt(np.sum(u * u, axis=1))

@@ -18,9 +18,9 @@ The side is latched per aircraft for that obstacle while the aircraft stays with
 it: chosen afresh each tick, it chattered. Under a tick of observation delay the heading
 the law saw zigzagged across the bearing, the command's lean followed it, and the two
 tangents were commanded in turn (+-50 deg, tick by tick) while the aircraft, whose heading
-only swung between them, flew on into the circle (S6 offline, `aged`: uav1 into o1 at
--0.37 m). Pure numpy, the latch is the caller's state; ltm-apf and the FW plant only
-(formation_law).
+only swung between them, flew on into the circle (S6 offline with a tick of delay: uav1
+into o1 at -0.37 m, the leader into o2 at -0.59 m). Pure numpy, the latch is the caller's
+state; ltm-apf and the FW plant only (formation_law).
 """
 
 from __future__ import annotations
@@ -47,19 +47,19 @@ def guard_headings(
     limits: Limits,
     react_s: float,
     latch: IntArray | None = None,
-) -> tuple[FloatArray, BoolArray, IntArray]:
+) -> tuple[FloatArray, BoolArray, IntArray | None]:
     """E6: the setpoint headings with the guard applied, which aircraft it turned, the latch.
 
     pairs: the aircraft-obstacle pairs of the tick (d = q_i - c_o, z = |d|); d_lim per
     obstacle. Headings of aircraft not under control are left as they are. latch: (N, 2)
-    obstacle and side (+1 left / -1 right; -1, 0: none) from the tick before (None: none);
-    returned updated: kept while that pair is within reach, set where the guard turns.
+    obstacle and side (+1 left / -1 right; -1, 0 where none) from the tick before, None for
+    none at all; returned updated (None again if it holds none): kept while that pair is
+    within reach, set where the guard turns.
     """
     n = heading.shape[0]
     turned = np.zeros(n, dtype=bool)
-    none = np.tile(np.array([-1, 0], dtype=np.intp), (n, 1))
     if pairs.k == 0:
-        return heading, turned, none
+        return heading, turned, None
     room = pairs.z - d_lim[pairs.o]
     # first against the reach at v_max (R(v) = max(v / w_max, R_min, v^2 / n_max) grows with
     # v): in flight clear of obstacles no pair is near and this is all the guard costs
@@ -67,19 +67,19 @@ def guard_headings(
     r_hi = max(v_hi / limits.w_max_rad_s, limits.r_min_m, v_hi * v_hi / limits.n_max_m_s2)
     cand = np.flatnonzero(room < r_hi + v_hi * react_s)
     if cand.size == 0:
-        return heading, turned, none
+        return heading, turned, None
     ve = np.minimum(np.maximum(v[pairs.i[cand]], limits.v_min_m_s), v_hi)
     reach = ve / turn_rate_limit(ve, limits) + ve * react_s
     near = cand[(room[cand] < reach) & ctrl[pairs.i[cand]]]
     if near.size == 0:
-        return heading, turned, none
+        return heading, turned, None
     # the latch of the tick before, kept where its pair is still within reach
-    out_latch = none
-    if latch is not None and np.any(latch[:, 1] != 0):
-        kept = latch[pairs.i[near], 0] == pairs.o[near]
-        if np.any(kept):
-            out_latch = none.copy()
-            out_latch[pairs.i[near][kept]] = latch[pairs.i[near][kept]]
+    out_latch: IntArray | None = None
+    if latch is not None:
+        kept = pairs.i[near][latch[pairs.i[near], 0] == pairs.o[near]]
+        if kept.size:
+            out_latch = np.tile(np.array([-1, 0], dtype=np.intp), (n, 1))
+            out_latch[kept] = latch[kept]
     i = pairs.i[near]
     d = pairs.d[near]
     z = np.maximum(pairs.z[near], 1e-12)
@@ -98,12 +98,13 @@ def guard_headings(
     i, bearing, half, rel, o = i[first], bearing[first], half[first], rel[first], o[first]
     own = wrap(psi[i] - bearing)
     side = np.where(rel > 0.0, 1, np.where(rel < 0.0, -1, np.where(own < 0.0, -1, 1)))
-    held = (out_latch[i, 0] == o) & (out_latch[i, 1] != 0)
-    side = np.where(held, out_latch[i, 1], side)
+    if out_latch is None:
+        out_latch = np.tile(np.array([-1, 0], dtype=np.intp), (n, 1))
+    else:
+        side = np.where(out_latch[i, 0] == o, out_latch[i, 1], side)
     out = heading.copy()
     out[i] = wrap(bearing + side * half)
     turned[i] = True
-    out_latch = out_latch.copy() if out_latch is not none else none
     out_latch[i, 0] = o
     out_latch[i, 1] = side
     return out, turned, out_latch

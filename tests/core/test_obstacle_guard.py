@@ -39,7 +39,7 @@ def guard_latched(
     ctrl: list[bool] | None = None,
     psi: list[float] | None = None,
     latch: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     qa = np.array(q, dtype=np.float64)
     c = np.array(centre if centre is not None else [[4.0, 0.0]], dtype=np.float64)
     pairs = near_pairs(qa, c, 5.0)
@@ -88,23 +88,26 @@ def test_the_side_is_latched_while_the_obstacle_is_within_reach() -> None:
     half = math.asin(1.25 / (4.0 - x))
     out, _, latch = guard_latched([[x, 0.0]], [0.05], [v])  # leans left: the left edge
     assert out[0] == pytest.approx(half)
-    assert latch.tolist() == [[0, 1]]
+    assert latch is not None and latch.tolist() == [[0, 1]]
     # the next tick the command leans right: with the latch the left edge still, without
     # it the right one (the chatter between the two tangents the latch is for)
     out, _, latch2 = guard_latched([[x, 0.0]], [-0.05], [v], latch=latch)
-    assert out[0] == pytest.approx(half) and latch2.tolist() == [[0, 1]]
+    assert latch2 is not None and latch2.tolist() == [[0, 1]]
+    assert out[0] == pytest.approx(half)
     out, _, _ = guard_latched([[x, 0.0]], [-0.05], [v])
     assert out[0] == pytest.approx(-half)
     # a command clear of the cone is left alone, and the latch kept while within reach
     out, turned, latch3 = guard_latched([[x, 0.0]], [1.2], [v], latch=latch)
-    assert not turned[0] and out[0] == 1.2 and latch3.tolist() == [[0, 1]]
+    assert latch3 is not None and latch3.tolist() == [[0, 1]]
+    assert not turned[0] and out[0] == 1.2
     # out of reach the latch is dropped: the next time the side is chosen afresh
     far = 4.0 - 1.25 - 1.5 * reach(v)
     _, turned, latch4 = guard_latched([[far, 0.0]], [-0.05], [v], latch=latch)
-    assert not turned[0] and latch4.tolist() == [[-1, 0]]
+    assert not turned[0] and latch4 is None
     # a latch for another obstacle does not bind this one
     out, _, latch5 = guard_latched([[x, 0.0]], [-0.05], [v], latch=np.array([[3, 1]]))
-    assert out[0] == pytest.approx(-half) and latch5.tolist() == [[0, -1]]
+    assert latch5 is not None and latch5.tolist() == [[0, -1]]
+    assert out[0] == pytest.approx(-half)
 
 
 def test_no_turn_when_far_outside_the_cone_or_not_under_control() -> None:
