@@ -772,14 +772,6 @@ def _full(
     return out
 
 
-def progress_weight(rel: float, exponent: float) -> float:
-    """((1 + cos rel) / 2) ** exponent: a passage's share of progress toward the goal
-    (1 straight at it, 1/2 square to it, 0 straight back) for the E1 hold (exponent 0: 1)."""
-    if exponent == 0.0:
-        return 1.0
-    return float((0.5 * (1.0 + math.cos(rel))) ** exponent)
-
-
 def _hold_passage(
     cand: avs.Candidates,
     chosen: IntArray,
@@ -808,19 +800,12 @@ def _hold_passage(
     walls: that is a turn back across the wall's face (S4 with stalls: uav4 left the gap 1 m
     short of it for the far side of o1 as the gap narrowed in its view; Monte Carlo seed 1:
     the one contact of 200 fields gone).
-    The ratio compares the two P_k each weighted by `progress_weight` of its bearing off the
-    reference (`e1_hold_progress`, 0: off): P_k has no term for the detour a passage costs,
-    and its distance factor lowers a gap's P_k as the aircraft closes on it (S6 with a tick
-    of observation delay: the leader, 1.3 m short of row 1's left gap 22 deg off its
-    reference, gave it up for the gap beyond o2, 65 deg off, when its P_k fell to 0.78 of
-    that one's, and passed row 1 5 m to the left; 6 of 64 seeds).
     Returns the choice and the passage identity (kind, a, b) per aircraft.
     """
     n = chosen.shape[0]
     ratio = float(prm.extra.get("e1_hold_ratio", EXTRA_DEFAULTS["e1_hold_ratio"]))
-    progress = float(prm.extra.get("e1_hold_progress", EXTRA_DEFAULTS["e1_hold_progress"]))
     if n <= _SMALL_FLEET_N and cand.aircraft.shape[0] <= 4 * SMALL_PAIR_LIMIT:
-        return _hold_passage_small(cand, chosen, psi_ref, side, going_on, held, ratio, progress)
+        return _hold_passage_small(cand, chosen, psi_ref, side, going_on, held, ratio)
     pick = np.full((n, 3), -1, dtype=np.intp)
     out = chosen.copy()
     if cand.aircraft.size == 0:
@@ -840,13 +825,15 @@ def _hold_passage(
             & (ident_b[:, 1] == held[i, 2])
             & ((side[i] == 0) | (cside == side[i]) | (cand.kind == avs.KIND_GAP))
         )
-        r, c = int(rows[0]) if rows.size else -1, int(chosen[i])
         if rows.size and (
-            cand.p[r] * progress_weight(float(rel[r]), progress)
-            >= ratio * cand.p[c] * progress_weight(float(rel[c]), progress)
-            or (walls and held[i, 0] == avs.KIND_GAP and cand.edge[c] in (held[i, 1], held[i, 2]))
+            cand.p[rows[0]] >= ratio * cand.p[chosen[i]]
+            or (
+                walls
+                and held[i, 0] == avs.KIND_GAP
+                and cand.edge[chosen[i]] in (held[i, 1], held[i, 2])
+            )
         ):
-            out[i] = r
+            out[i] = rows[0]
     has = _nz(out >= 0)
     pick[has, 0] = cand.kind[out[has]]
     pick[has, 1:] = ident_b[out[has]]
@@ -1009,7 +996,6 @@ def _hold_passage_small(
     going_on: BoolArray,
     held: IntArray,
     ratio: float,
-    progress: float,
 ) -> tuple[IntArray, IntArray]:
     """`_hold_passage` in plain Python, bit for bit, for a small fleet (~40 numpy calls fewer)."""
     n = chosen.shape[0]
@@ -1017,7 +1003,7 @@ def _hold_passage_small(
         return chosen.copy(), _full((n, 3), -1, np.intp)
     out, pick = _hold_rows(
         cand.as_rows(), chosen.tolist(), psi_ref.tolist(), side.tolist(), going_on.tolist(),
-        held.tolist(), ratio, progress,
+        held.tolist(), ratio,
     )  # fmt: skip
     return np.array(out, dtype=np.intp).reshape(n), np.array(pick, dtype=np.intp).reshape(n, 3)
 
@@ -1030,7 +1016,6 @@ def _hold_rows(
     going: list[bool],
     hl: list[list[int]],
     ratio: float,
-    progress: float,
 ) -> tuple[list[int], list[tuple[int, int, int]]]:
     """`_hold_passage_small` on lists (at least one candidate row): the choice, the picks.
 
@@ -1060,11 +1045,8 @@ def _hold_rows(
                 continue
             cs, ident = side_ident(r)
             if ident == b_i and (sd == 0 or cs == sd or k_i == avs.KIND_GAP):
-                c = out[i]
-                held_w = progress_weight(wrap_float(direction[r] - pr[i]), progress)
-                best_w = progress_weight(wrap_float(direction[c] - pr[i]), progress)
-                if pk[r] * held_w >= ratio * pk[c] * best_w or (
-                    walls and k_i == avs.KIND_GAP and cr.edge[c] in b_i
+                if pk[r] >= ratio * pk[out[i]] or (
+                    walls and k_i == avs.KIND_GAP and cr.edge[out[i]] in b_i
                 ):
                     out[i] = r
                 break
@@ -1889,12 +1871,10 @@ class GuidanceLaw:
             none = [(-1, -1, -1)] * n
             _coast_rows([-1] * n, none, hl, coasting.tolist())
             return np.array(none, dtype=np.intp).reshape(n, 3), False
-        extra = self.params.extra
-        ratio = float(extra.get("e1_hold_ratio", EXTRA_DEFAULTS["e1_hold_ratio"]))
-        progress = float(extra.get("e1_hold_progress", EXTRA_DEFAULTS["e1_hold_progress"]))
-        chl, pick = _hold_rows(
-            cr, chl, pr, sl, going_on.tolist(), hl, ratio, progress
+        ratio = float(
+            self.params.extra.get("e1_hold_ratio", EXTRA_DEFAULTS["e1_hold_ratio"])
         )  # as _hold_passage
+        chl, pick = _hold_rows(cr, chl, pr, sl, going_on.tolist(), hl, ratio)
         if coasting is not None:
             _coast_rows(chl, pick, hl, coasting.tolist())
         e1_pick = np.array(pick, dtype=np.intp).reshape(n, 3)

@@ -19,8 +19,8 @@ it: chosen afresh each tick, it chattered. Under a tick of observation delay the
 the law saw zigzagged across the bearing, the command's lean followed it, and the two
 tangents were commanded in turn (+-50 deg, tick by tick) while the aircraft, whose heading
 only swung between them, flew on into the circle (S6 offline with a tick of delay: uav1
-into o1 at -0.37 m, the leader into o2 at -0.59 m). Pure numpy, the latch is the caller's
-state; ltm-apf and the FW plant only (formation_law).
+into o1 at -0.37 m; over 192 seeds 7 such contacts without the latch, none with it). Pure
+numpy, the latch is the caller's state; ltm-apf and the FW plant only (formation_law).
 """
 
 from __future__ import annotations

@@ -69,7 +69,6 @@ EXTRA_DEFAULTS: dict[str, float] = {
     "frozen_look_m": 2.5,  # E1 look along a fixed-wing's heading at frozen aircraft (no E4)
     "e1_hold_s": 1.0,  # E1 hysteresis: an episode outlives a clear look-ahead by this
     "e1_hold_ratio": 0.8,  # E1 passage hold: kept while within this ratio of the best P
-    "e1_hold_progress": 1.0,  # ... each P weighted by ((1 + cos(off the goal)) / 2) ** this
 }
 
 

@@ -88,7 +88,6 @@ EXTRA: dict[str, tuple[tuple[int, int], float | None]] = {
     "frozen_look_m": ((1, 0), EXTRA_DEFAULTS["frozen_look_m"]),
     "e1_hold_s": ((0, 1), EXTRA_DEFAULTS["e1_hold_s"]),
     "e1_hold_ratio": ((0, 0), None),  # a ratio of transmissions: the same at any scale
-    "e1_hold_progress": ((0, 0), None),  # an exponent of an angle's weight: the same too
 }
 
 

@@ -371,36 +371,12 @@ def fleet_path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) 
     return str(request.param)
 
 
-def _hold(
-    cand, chosen: int, side: int, held: list[int], prm: LawParams | None = None
-) -> tuple[int, list[int]]:
+def _hold(cand, chosen: int, side: int, held: list[int]) -> tuple[int, list[int]]:
     out, pick = fl._hold_passage(
         cand, np.array([chosen], dtype=np.intp), np.zeros(1), np.array([side], dtype=np.intp),
-        np.ones(1, dtype=bool), np.array([held], dtype=np.intp), prm or LawParams(),
+        np.ones(1, dtype=bool), np.array([held], dtype=np.intp), LawParams(),
     )  # fmt: skip
     return int(out[0]), pick[0].tolist()
-
-
-def test_a_held_gap_is_weighed_against_a_better_one_by_its_progress_toward_the_goal(
-    fleet_path: str,
-) -> None:
-    # S6 with a tick of delay (the leader 1.3 m short of row 1's left gap): the held gap
-    # (0, 1) 22 deg off the reference, the gap (1, 5) beyond o2 65 deg off it, with P_k
-    # 0.78 of that one's. Weighted by their progress toward the goal the held gap stays;
-    # compared bare (e1_hold_progress 0) it is given up below the 0.8 ratio
-    cand = avs.Candidates(
-        np.zeros(2, dtype=np.intp), np.full(2, avs.KIND_GAP, dtype=np.intp),
-        np.radians([22.0, 65.0]), np.array([0.0134, 0.0171]), np.zeros((2, 2)),
-        np.ones(2, dtype=bool), np.radians([10.0, 12.0]), np.array([[0, 1], [1, 5]]),
-        edge=np.array([-1, -1], dtype=np.intp),
-    )  # fmt: skip
-    held = [avs.KIND_GAP, 0, 1]
-    assert _hold(cand, 1, 1, held) == (0, [avs.KIND_GAP, 0, 1])
-    bare = LawParams(extra={"e1_hold_progress": 0.0})
-    assert _hold(cand, 1, 1, held, bare) == (1, [avs.KIND_GAP, 1, 5])
-    # and a challenger clearly better even so still takes over
-    cand2 = replace(cand, p=np.array([0.0134, 0.030]))
-    assert _hold(cand2, 1, 1, held) == (1, [avs.KIND_GAP, 1, 5])
 
 
 def test_a_held_open_sector_is_the_same_passage_only_with_the_same_obstacle_at_its_edge(
@@ -446,14 +422,12 @@ def test_a_held_gap_is_not_given_up_to_fly_round_one_of_its_own_walls(fleet_path
         )  # fmt: skip
 
     held = [avs.KIND_GAP, 0, 1]
-    # 0.0114 < 0.8 x 0.0187: by the ratio alone the gap would go (the bare P_k here: the
-    # progress weight, which would keep it anyway, has its own test above); beyond its own
-    # wall (0 or 1) the open sector is a turn back across that wall's face, so it is kept
-    bare = LawParams(extra={"e1_hold_progress": 0.0})
-    assert _hold(rows(0), 1, -1, held, bare) == (0, held)
-    assert _hold(rows(1), 1, -1, held, bare) == (0, held)
+    # 0.0114 < 0.8 x 0.0187: by the ratio alone the gap would go; beyond its own wall (0 or 1)
+    # the open sector is a turn back across that wall's face, so the gap is kept
+    assert _hold(rows(0), 1, -1, held) == (0, held)
+    assert _hold(rows(1), 1, -1, held) == (0, held)
     # beyond another obstacle, the clearly better passage takes over
-    assert _hold(rows(2), 1, -1, held, bare)[0] == 1
+    assert _hold(rows(2), 1, -1, held)[0] == 1
 
 
 @pytest.mark.parametrize("small", [True, False], ids=["lists", "arrays"])

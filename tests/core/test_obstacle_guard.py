@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -14,20 +15,6 @@ from guidance.core.params import Limits
 
 LIM = Limits()
 D_LIM = np.array([1.25])  # r = 1 m plus m_s
-
-
-def guard(
-    q: list[list[float]],
-    heading: list[float],
-    v: list[float],
-    centre: list[list[float]] | None = None,
-    d_lim: np.ndarray = D_LIM,
-    ctrl: list[bool] | None = None,
-    psi: list[float] | None = None,
-    latch: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    out, turned, _ = guard_latched(q, heading, v, centre, d_lim, ctrl, psi, latch)
-    return out, turned
 
 
 def guard_latched(
@@ -55,6 +42,12 @@ def guard_latched(
         0.1,
         latch,
     )
+
+
+def guard(*args: Any, **kwargs: Any) -> tuple[np.ndarray, np.ndarray]:
+    """`guard_latched` without the latch it returns."""
+    out, turned, _ = guard_latched(*args, **kwargs)
+    return out, turned
 
 
 def reach(v: float) -> float:
@@ -173,11 +166,10 @@ def test_s6_under_noise_keeps_the_margin_with_the_guard_and_not_without() -> Non
 def test_s6_with_a_tick_of_delay_keeps_off_row_1_with_the_latch_and_not_without(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    # seed 75 of the aged setting (a whole control tick of observation delay): the leader
-    # into row 1's left gap with o2 on its nose. Chosen afresh each tick, the guard's side
-    # followed the zigzag of the delayed heading and commanded the two tangents in turn
-    # (+-60 deg and growing); the aircraft flew on between them into o2 (clearance -0.59 m;
-    # before the E1 hold's progress weight, seed 17 did the same into o1)
+    # seed 17 of the aged setting (a whole control tick of observation delay): uav1 5 m out
+    # with row 1's head-on obstacle on its nose. Chosen afresh each tick, the guard's side
+    # followed the zigzag of the delayed heading and commanded the two tangents in turn;
+    # the aircraft flew on between them into o1 (clearance -0.37 m)
     import sys
     from pathlib import Path
 
@@ -195,7 +187,7 @@ def test_s6_with_a_tick_of_delay_keeps_off_row_1_with_the_latch_and_not_without(
     sc = m.to_scenario(method=Method.LTM_APF)
 
     def fly() -> Run:
-        traj = simulate(sc, seed=75, **NOISE_SETTINGS["aged"])
+        traj = simulate(sc, seed=17, **NOISE_SETTINGS["aged"])
         return Run(sc, traj, compute_metrics(sc, traj, obstacle_ids=m.obstacle_ids()))
 
     latched = fly()
