@@ -43,7 +43,7 @@ Where this departs from or extends the spec (each found by a failing case, see c
   service's station keeping) it stays under the law and moving for the others;
 - E6 (FW): a commanded heading into an obstacle's limit circle nearer than the turn radius
   plus `guard_react_s` of flight is turned to the circle's tangent (obstacle_guard), on a
-  side latched while the aircraft stays within reach of that obstacle (LawState.guard_latch);
+  side latched while the guard turns it off that obstacle tick after tick (LawState.guard_latch);
 - u is capped by norm at U_ABS_MAX before the saturations (numerics only).
 E1's refinements, E4 and E5 act in `ltm-apf` only: `apf` and `ltm-literal` fly bit for bit
 as before them.

@@ -14,13 +14,14 @@ circle: if the commanded heading points into the circle's cone seen from the air
 (within asin(d_lim / z) of the bearing to the centre), it is turned to the nearer edge of
 the cone, the side the command already leans to (exactly at the bearing: the side the
 aircraft's own heading leans to, then left). Of several such pairs the nearest decides.
-The side is latched per aircraft for that obstacle while the aircraft stays within reach of
-it: chosen afresh each tick, it chattered. Under a tick of observation delay the heading
-the law saw zigzagged across the bearing, the command's lean followed it, and the two
-tangents were commanded in turn (+-50 deg, tick by tick) while the aircraft, whose heading
-only swung between them, flew on into the circle (S6 offline with a tick of delay: uav1
-into o1 at -0.37 m; over 192 seeds 7 such contacts without the latch, none with it). Pure
-numpy, the latch is the caller's state; ltm-apf and the FW plant only (formation_law).
+The side is latched per aircraft for that obstacle while the guard turns it tick after tick
+(a tick it does not, the latch goes): chosen afresh each tick, it chattered. Under a tick
+of observation delay the heading the law saw zigzagged across the bearing, the command's
+lean followed it, and the two tangents were commanded in turn (+-50 deg, tick by tick)
+while the aircraft, whose heading only swung between them, flew on into the circle (S6
+offline with a tick of delay: uav1 into o1 at -0.37 m; in 2 x 192 seeded runs with that
+age, 11 such contacts without the latch and none with it). Pure numpy, the latch is the
+caller's state; ltm-apf and the FW plant only (formation_law).
 """
 
 from __future__ import annotations
@@ -53,8 +54,8 @@ def guard_headings(
     pairs: the aircraft-obstacle pairs of the tick (d = q_i - c_o, z = |d|); d_lim per
     obstacle. Headings of aircraft not under control are left as they are. latch: (N, 2)
     obstacle and side (+1 left / -1 right; -1, 0 where none) from the tick before, None for
-    none at all; returned updated (None again if it holds none): kept while that pair is
-    within reach, set where the guard turns.
+    none at all; returned for the next tick: set where the guard turns (on the latched side
+    if it turned that aircraft off the same obstacle the tick before), None if it turns none.
     """
     n = heading.shape[0]
     turned = np.zeros(n, dtype=bool)
@@ -73,13 +74,6 @@ def guard_headings(
     near = cand[(room[cand] < reach) & ctrl[pairs.i[cand]]]
     if near.size == 0:
         return heading, turned, None
-    # the latch of the tick before, kept where its pair is still within reach
-    out_latch: IntArray | None = None
-    if latch is not None:
-        kept = pairs.i[near][latch[pairs.i[near], 0] == pairs.o[near]]
-        if kept.size:
-            out_latch = np.tile(np.array([-1, 0], dtype=np.intp), (n, 1))
-            out_latch[kept] = latch[kept]
     i = pairs.i[near]
     d = pairs.d[near]
     z = np.maximum(pairs.z[near], 1e-12)
@@ -88,7 +82,7 @@ def guard_headings(
     rel = wrap(heading[i] - bearing)
     inside = np.abs(rel) < half
     if not np.any(inside):
-        return heading, turned, out_latch
+        return heading, turned, None
     i, bearing, half, rel = i[inside], bearing[inside], half[inside], rel[inside]
     o = pairs.o[near][inside]
     room_in = room[near][inside]
@@ -98,10 +92,9 @@ def guard_headings(
     i, bearing, half, rel, o = i[first], bearing[first], half[first], rel[first], o[first]
     own = wrap(psi[i] - bearing)
     side = np.where(rel > 0.0, 1, np.where(rel < 0.0, -1, np.where(own < 0.0, -1, 1)))
-    if out_latch is None:
-        out_latch = np.tile(np.array([-1, 0], dtype=np.intp), (n, 1))
-    else:
-        side = np.where(out_latch[i, 0] == o, out_latch[i, 1], side)
+    if latch is not None:
+        side = np.where(latch[i, 0] == o, latch[i, 1], side)
+    out_latch = np.tile(np.array([-1, 0], dtype=np.intp), (n, 1))
     out = heading.copy()
     out[i] = wrap(bearing + side * half)
     turned[i] = True

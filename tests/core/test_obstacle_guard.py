@@ -75,7 +75,7 @@ def test_exactly_at_the_centre_the_aircraft_own_heading_picks_the_side_then_left
     assert out[0] == pytest.approx(half)
 
 
-def test_the_side_is_latched_while_the_obstacle_is_within_reach() -> None:
+def test_the_side_is_latched_while_the_guard_turns_tick_after_tick() -> None:
     v = 2.0
     x = 4.0 - 1.25 - 0.5 * reach(v)
     half = math.asin(1.25 / (4.0 - x))
@@ -89,11 +89,10 @@ def test_the_side_is_latched_while_the_obstacle_is_within_reach() -> None:
     assert out[0] == pytest.approx(half)
     out, _, _ = guard_latched([[x, 0.0]], [-0.05], [v])
     assert out[0] == pytest.approx(-half)
-    # a command clear of the cone is left alone, and the latch kept while within reach
+    # a tick the guard does not turn the aircraft (the command clear of the cone) ends the
+    # latch: the next time the side is chosen afresh
     out, turned, latch3 = guard_latched([[x, 0.0]], [1.2], [v], latch=latch)
-    assert latch3 is not None and latch3.tolist() == [[0, 1]]
-    assert not turned[0] and out[0] == 1.2
-    # out of reach the latch is dropped: the next time the side is chosen afresh
+    assert not turned[0] and out[0] == 1.2 and latch3 is None
     far = 4.0 - 1.25 - 1.5 * reach(v)
     _, turned, latch4 = guard_latched([[far, 0.0]], [-0.05], [v], latch=latch)
     assert not turned[0] and latch4 is None
