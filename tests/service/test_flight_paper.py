@@ -115,7 +115,7 @@ def acceptance_misses(sid: str, flight: Any) -> dict[str, str]:
 # late twice (15.2 s; 17.8 and 19.4 s, against 15 s; in those recorded before, uav3 circled
 # at 1 m/s west of row 1's left gap as E1's passage choice changed round the circle) and one
 # contact (uav1 with uav5 near the target, 0.18 m). On the final code of the next session
-# (E6's latched side, 0bb65ac) 149 of 150, one late (uav1, 15.8 s). uav1 touched uav5 near
+# (E6's latched side, 0bb65ac) 249 of 250, one late (uav1, 15.8 s). uav1 touched uav5 near
 # the target 3 times in ~1000 runs over the variants of both sessions (0.14-0.18 m); in the
 # one recorded both were station keeping, and its replay shows E4's straight-line CPA,
 # between two aircraft circling their slots, turning the leader into uav1's circle. A late
