@@ -687,8 +687,8 @@ class LawState:
     # E1 passage held per aircraft (kind, bound a, bound b; -1 none): robustness hysteresis
     e1_pick: IntArray  # (N, 3)
     # E6 side latched per aircraft (obstacle index in the tick's list as e1_pick's bounds,
-    # +1 left / -1 right; -1, 0 none)
-    guard_latch: IntArray  # (N, 2)
+    # +1 left / -1 right; -1, 0 none), None while the guard turns no aircraft
+    guard_latch: IntArray | None  # (N, 2)
 
 
 _D = TypeVar("_D")
@@ -1128,8 +1128,6 @@ class GuidanceLaw:
         for a in (self._all_active, self._all_index, self._no_subgoal, self._no_bounds):
             a.setflags(write=False)
         self._no_pick.setflags(write=False)
-        self._no_latch = np.tile(np.array([-1, 0], dtype=np.intp), (n, 1))
-        self._no_latch.setflags(write=False)
 
     def with_formation(self, formation: Formation) -> GuidanceLaw:
         """The same law for a changed target, offsets or graph (same number of aircraft)."""
@@ -1180,7 +1178,7 @@ class GuidanceLaw:
             source_leader=f.leader,
             sep_side=np.zeros((n, n), dtype=np.intp),
             e1_pick=np.full((n, 3), -1, dtype=np.intp),
-            guard_latch=self._no_latch,
+            guard_latch=None,
         )
 
     def _check_q(self, q: FloatArray) -> FloatArray:
@@ -1629,7 +1627,7 @@ class GuidanceLaw:
                 )  # direction kept
 
         # kinematics (eqs 16-19)
-        guard_latch = self._no_latch
+        guard_latch: IntArray | None = None
         if self.plant == Plant.FW:
             heading, speed = fw_command(
                 u,
@@ -1654,12 +1652,10 @@ class GuidanceLaw:
             )
             if ltm_apf and prm.guard_react_s > 0.0 and pairs.k:
                 # E6: no heading into a limit circle too near to turn away from
-                heading, _, latched = guard.guard_headings(
+                heading, _, guard_latch = guard.guard_headings(
                     heading, psi, v, pairs, d_lim, ctrl, lim, prm.guard_react_s,
-                    None if state.guard_latch is self._no_latch else state.guard_latch,
+                    state.guard_latch,
                 )  # fmt: skip
-                if latched is not None:
-                    guard_latch = latched
             setpoint = Setpoint(heading, speed, _full(n, self.altitude_m))
         else:
             norm = np.sqrt(np.sum(u * u, axis=1))
