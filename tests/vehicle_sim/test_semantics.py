@@ -264,9 +264,10 @@ async def test_latency_and_duplication_faults() -> None:
         assert len(seqs) > 20 and max(counts) == 2
         assert sum(k == 2 for k in counts) >= len(counts) - 2  # all but the window's edges
         sim.inject_fault("uav1", latency_s=1.0, direction="out")  # 1 s simulated = 0.1 s wall
-        await asyncio.sleep(0.02)  # let what was sent before the change arrive
-        gcs.drain()
-        m = await gcs.wait("GLOBAL_POSITION_INT")
+        t_change = sim.sim_time()
+        # judged on a sample sent after the change: one sent before it could still arrive
+        # after any fixed wait (a host pause held one 0.5 s of flight past a 20 ms settle)
+        m = await gcs.wait("GLOBAL_POSITION_INT", pred=lambda m: m.time_boot_ms / 1e3 > t_change)
         assert sim.sim_time() - m.time_boot_ms / 1000.0 >= 0.95
 
 
