@@ -34,7 +34,10 @@ Where this departs from or extends the spec (each found by a failing case, see c
   limit circle (`e1_keep_side`; looks for the side in the +-pi view first);
 - E4 predictive inter-aircraft separation (guidance/core/separation.py; `sep_*` parameters):
   closest point of approach within a horizon, shared by transmission P_f between two
-  aircraft under control, all of it for the one meeting an arrived aircraft;
+  aircraft under control, all of it for the one meeting an arrived aircraft; once the
+  navigation point has stopped, a pair that E5 will fly to their slots (both within
+  `capture_r_m`, outside eq 10's domain) is judged along those pursuit paths, not the
+  straight line (separation.pursuit_miss);
 - D22 capture: while the slot lies inside the minimum turn circle, the FW flies straight
   (not while it separates from another aircraft, E4 or inside eq 10's domain);
   E5: within `capture_r_m` of the slot (and clear of obstacles, episodes and E4) it pursues
@@ -1593,6 +1596,31 @@ class GuidanceLaw:
                         kc = _nz(cap)
                         miss = avs.segment_point_distance(q[ii[kc]], goals[ii[kc]], q[jj[kc]])
                         acc[kc[miss >= prm.sep_d_m]] = 0.0
+                    # the same between two aircraft under control that both pursue their
+                    # slots (station keeping, or arriving side by side): each circles its
+                    # own slot, turning 100 deg and more within the horizon, and their
+                    # straight-line CPA foresaw meetings their circles never have. E4's push
+                    # then threw one into the other's circle (S6-px4, uav1 and uav5 circling
+                    # slots 2.1 m apart: 0.145 m; 0.82 m judged as here). Judge the paths E5
+                    # flies them (separation.pursuit_miss); outside eq 10's domain only,
+                    # where E5 is what flies them
+                    both = (
+                        ctrl[jj]
+                        & (dist_goal[ii] < cap_r)
+                        & (dist_goal[jj] < cap_r)
+                        & ~(episode[ii] | episode[jj] | repelled[ii] | repelled[jj])
+                        & ((acc[:, 0] != 0.0) | (acc[:, 1] != 0.0))
+                        & ~duv_z_le(duv, reach_u)
+                    )
+                    if np.count_nonzero(both):
+                        kb = _nz(both)
+                        v_eff = np.minimum(np.maximum(v, lim.v_min_m_s), lim.v_max_m_s)
+                        miss = sep.pursuit_miss(
+                            q, psi, v_eff, goals, turn_rate_limit(v_eff, lim), ii[kb], jj[kb],
+                            self.control_dt_s / self._heading_gain, prm.sep_horizon_s,
+                            self.control_dt_s,
+                        )  # fmt: skip
+                        acc[kb[miss >= prm.sep_d_m]] = 0.0
                 u_beta[:, 0] += np.bincount(ii, weights=acc[:, 0], minlength=n)
                 u_beta[:, 1] += np.bincount(ii, weights=acc[:, 1], minlength=n)
                 busy = (acc[:, 0] != 0.0) | (acc[:, 1] != 0.0) | (duv_z_le(duv, reach_u) & ctrl[jj])

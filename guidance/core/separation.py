@@ -22,6 +22,11 @@ course (miss distance 0, no preferred side) is resolved by both turning right, a
 rules of the air; the push for i is the right-hand normal of the relative velocity p_i - p_j,
 and for j (whose relative velocity is the opposite) the opposite vector, so they split.
 
+Station keeping: two fixed-wings circling neighbouring slots turn 100 deg and more within
+the horizon, so their straight-line CPA predicts meetings that their circles never have; the
+caller then judges such a pair along the paths E5 will fly them (`pursuit_miss`), not along
+their headings.
+
 Only `ltm-apf` uses E4; `apf` and `ltm-literal` stay the paper's baseline and the paper.
 """
 
@@ -29,6 +34,8 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
+
+from guidance.core.kinematics import wrap
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -182,3 +189,42 @@ def pairs_clear(q: FloatArray, p: FloatArray, horizon_s: float, d_m: float) -> b
     i, j = np.triu_indices(n, 1)
     _, m = cpa(q[i] - q[j], p[i] - p[j], horizon_s)
     return bool(np.all(m[:, 0] ** 2 + m[:, 1] ** 2 >= d_m * d_m))
+
+
+def pursuit_miss(
+    q: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    goal: FloatArray,
+    w_lim: FloatArray,
+    i: IntArray,
+    j: IntArray,
+    lead_s: float,
+    horizon_s: float,
+    dt_s: float,
+) -> FloatArray:
+    """E4 with E5: per pair (i[k], j[k]), the least distance over horizon_s while both pursue
+    their slots, flown in dt_s steps at constant speed v with E5's turn rate
+    clip(wrap(bearing to goal - psi) / lead_s, -w_lim, w_lim) (formation_law.fw_command).
+
+    Each aircraft's path is flown once however many pairs it is in; q, psi, v, goal, w_lim
+    are per aircraft, (N, 2) or (N,). The D22 straight leg is not modelled: with
+    r_goal = R_min it never applies at v_min, the station keepers' speed.
+    """
+    if not (lead_s > 0.0 and horizon_s > 0.0 and dt_s > 0.0):
+        raise ValueError(
+            f"pursuit_miss: need lead, horizon, dt > 0, got {lead_s}, {horizon_s}, {dt_s}"
+        )
+    who, back = np.unique(np.concatenate([i, j]), return_inverse=True)
+    a, b = back[: i.size], back[i.size :]
+    x, y, h = q[who, 0].copy(), q[who, 1].copy(), psi[who].copy()
+    gx, gy, sp, wl = goal[who, 0], goal[who, 1], v[who], w_lim[who]
+    best = np.hypot(x[a] - x[b], y[a] - y[b])
+    for _ in range(max(1, int(np.ceil(horizon_s / dt_s - 1e-9)))):
+        off = wrap(np.arctan2(gy - y, gx - x) - h)
+        h = h + np.clip(off / lead_s, -wl, wl) * dt_s
+        x = x + sp * np.cos(h) * dt_s
+        y = y + sp * np.sin(h) * dt_s
+        best = np.minimum(best, np.hypot(x[a] - x[b], y[a] - y[b]))
+    out: FloatArray = best
+    return out

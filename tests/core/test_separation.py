@@ -14,10 +14,12 @@ from core_reference import separation_accel_ref
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from guidance.core import separation as sep
 from guidance.core.formation_law import GuidanceLaw
+from guidance.core.kinematics import turn_rate_limit
 from guidance.core.params import LawParams, Limits, Method, NavMode, Plant
 from guidance.core.scenario import Formation, Obstacles, Scenario, StartState
-from guidance.core.separation import cpa, pairs_clear, separation_accel
+from guidance.core.separation import cpa, pairs_clear, pursuit_miss, separation_accel
 from guidance.metrics import compute_metrics
 from guidance.mission import load_mission
 from guidance.simulate import simulate
@@ -242,3 +244,106 @@ def test_pairs_clear_judges_the_next_seconds_of_straight_flight() -> None:
     p3 = np.array([[0.0, 1.0], [0.0, 1.0], [0.0, -1.0]])
     assert not pairs_clear(q3, p3, 1.0, 0.6) and pairs_clear(q3, p3, 0.5, 0.6)
     assert pairs_clear(q[:1], towards[:1], 1.0, 0.6)
+
+
+# Two station keepers of S6 over MAVLink (PX4, a recorded run: uav1 and uav5, both arrived,
+# circling slots (13.5, 16.5) and (15, 15) at 1 m/s), at the tick E4 first pushed: 2.1 m
+# apart and closing, a straight-line miss under sep_d, while each was turning at its full
+# rate about its own slot. With E4 judging that straight line the leader was pushed into
+# uav1's circle and they touched (0.145 m).
+S6_KEEPERS = (
+    [[14.1249, 17.0651], [12.7257, 14.9629], [11.7311, 16.3252], [12.751, 13.0886],
+     [14.7897, 14.4972]],
+    [-0.0987, -2.9656, 0.5732, -2.6184, 2.5577],
+    [1.0008, 0.9998, 1.4396, 1.0017, 0.9964],
+)  # fmt: skip
+
+
+def pursue(
+    q: list[list[float]], psi: list[float], goal: list[list[float]], horizon: float = 1.0
+) -> float:
+    qa, pa, ga = np.array(q), np.array(psi), np.array(goal)
+    v = np.ones(len(psi))
+    w = turn_rate_limit(v, Limits())
+    i, j = np.array([0]), np.array([1])
+    return float(pursuit_miss(qa, pa, v, ga, w, i, j, 0.05, horizon, 0.01)[0])
+
+
+def test_pursuit_miss_is_the_straight_cpa_when_both_fly_at_their_slots() -> None:
+    # slots dead ahead on crossing courses (no turn): i east from (0, 0), j north from (2, -2),
+    # both through (2, 0) at t = 2 s; a slot far beyond keeps them straight. The straight-line
+    # CPA over 1 s is |(-1, 1)| = 1.414 m; within 3 s they meet
+    q, psi = [[0.0, 0.0], [2.0, -2.0]], [0.0, math.pi / 2]
+    goal = [[50.0, 0.0], [2.0, 50.0]]
+    assert pursue(q, psi, goal) == pytest.approx(math.sqrt(2.0), abs=0.01)
+    assert pursue(q, psi, goal, horizon=3.0) == pytest.approx(0.0, abs=0.01)
+
+
+def test_pursuit_miss_follows_the_turn_to_the_slot() -> None:
+    # both fly north side by side, 1 m apart; their slots lie east and west of them (each
+    # outward): the straight CPA keeps 1 m, the pursuit turns them apart
+    q, psi = [[0.0, 0.0], [1.0, 0.0]], [math.pi / 2, math.pi / 2]
+    apart = pursue(q, psi, [[-3.0, 0.0], [4.0, 0.0]])
+    together = pursue(q, psi, [[4.0, 0.0], [-3.0, 0.0]])  # each slot on the other's side
+    assert apart == pytest.approx(1.0)  # the start is the closest they come
+    assert together < 0.5  # they turn into each other
+    # bad steps are refused by name
+    with pytest.raises(ValueError, match="pursuit_miss"):
+        pursuit_miss(np.zeros((2, 2)), np.zeros(2), np.ones(2), np.zeros((2, 2)), np.ones(2),
+                     np.array([0]), np.array([1]), 0.05, 1.0, 0.0)  # fmt: skip
+
+
+def test_pursuit_miss_clears_the_station_keepers_that_the_straight_cpa_does_not() -> None:
+    # the recorded pair half a second on (keepers_s_min, E4 as before), the tick its
+    # straight-line miss first fell below sep_d with the two 1.89 m apart
+    q = np.array([[14.5311, 16.8045], [14.5519, 14.9171]])
+    psi, v = np.array([-1.0183, 1.6383]), np.ones(2)
+    goals = np.array([[13.5, 16.5], [15.0, 15.0]])
+    vel = np.c_[np.cos(psi), np.sin(psi)] * v[:, None]
+    _, m = cpa((q[0] - q[1])[None], (vel[0] - vel[1])[None], 1.0)
+    assert float(np.hypot(*m[0])) < LawParams().sep_d_m  # straight: E4 pushes [0.56]
+    w = turn_rate_limit(v, Limits())
+    i, j = np.array([0, 1]), np.array([1, 0])
+    miss = pursuit_miss(q, psi, v, goals, w, i, j, 0.05 / 0.8, 1.0, 0.05)
+    assert miss[0] == miss[1]  # one path per aircraft, the same for (i, j) and (j, i)
+    assert miss[0] >= LawParams().sep_d_m  # along their circles they clear sep_d
+
+
+def keepers_s_min(monkeypatch: pytest.MonkeyPatch, judge_arcs: bool) -> float:
+    """Closed loop of the S6 mission's law at its target (navigation point stopped, station
+    keeping as in the service) from the recorded geometry, on vehicle_sim's plant for 3 s."""
+    from vehicle_sim.world import AirframeLimits, PlantState, fw_steps
+
+    if not judge_arcs:  # E4 as before: no pair clears along its arcs
+        monkeypatch.setattr(sep, "pursuit_miss", lambda *a, **k: np.zeros(a[5].size))
+    mission = Path(__file__).resolve().parents[2] / "missions" / "paper-fig13-multi-obstacle.yaml"
+    sc = load_mission(mission).to_scenario(navigation=NavMode.STATIC)
+    lw = GuidanceLaw(
+        sc.formation, sc.params, sc.limits, sc.method, sc.plant, 1.0 / sc.control_rate_hz,
+        tau_heading_s=0.05, tau_speed_s=0.1, inner_dt_s=sc.physics_dt_s,
+        altitude_m=sc.altitude_m, keep_arrived=True,
+    )  # fmt: skip
+    lim = sc.limits
+    air = AirframeLimits(
+        v_min_m_s=lim.v_min_m_s, v_max_m_s=lim.v_max_m_s, r_min_m=lim.r_min_m,
+        n_max_m_s2=lim.n_max_m_s2, a_t_max_m_s2=lim.a_t_max_m_s2,
+    )  # fmt: skip
+    q, psi, v = (np.array(a) for a in S6_KEEPERS)
+    plant = PlantState.initial(q, psi, v, t=0.0)
+    state = lw.initial_state(q, 0.0)
+    s_min = math.inf
+    for _ in range(60):
+        state, out = lw.tick(state, plant.q, plant.psi, plant.v, sc.obstacles, plant.t)
+        sp = out.setpoint
+        plant = fw_steps(plant, sp.heading_rad, sp.speed_m_s, np.zeros(5), air, 0.01, 5, None)
+        d = plant.q[:, None] - plant.q[None]
+        s_min = min(s_min, float(np.min(np.hypot(d[..., 0], d[..., 1]) + 9.0 * np.eye(5))))
+    assert bool(np.all(state.arrived))  # all five station keeping at their slots
+    return s_min
+
+
+def test_station_keepers_judged_along_their_arcs_keep_apart(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    assert keepers_s_min(monkeypatch, True) >= LawParams().sep_d_m  # [0.82]
+    assert keepers_s_min(monkeypatch, False) < 0.2  # d_coll: the recorded contact [0.145]
