@@ -118,7 +118,9 @@ def acceptance_misses(sid: str, flight: Any) -> dict[str, str]:
 # (E6's latched side, 0bb65ac) 249 of 250, one late (uav1, 15.8 s). uav1 touched uav5 near
 # the target 3 times in ~1000 runs over the variants of both sessions (0.14-0.18 m); in the
 # one recorded both were station keeping, and its replay shows E4's straight-line CPA,
-# between two aircraft circling their slots, turning the leader into uav1's circle. A late
+# between two aircraft circling their slots, turning the leader into uav1's circle; since
+# 2622916 E4 judges such a pair along their pursuit paths (tests/core/test_separation.py):
+# 349 of 350, one late (uav3, 22.7 s, the pocket orbit), no contact. A late
 # arrival is reported as an expected failure (XFAIL) after every other assertion has held;
 # a contact, or any other miss, fails the test.
 KNOWN_MISSES: dict[tuple[str, str], set[str]] = {("S6", "px4"): {"arrive_by"}}
