@@ -483,19 +483,29 @@ async def test_an_early_snapshot_goes_out_when_no_later_one_comes(
 ) -> None:
     """States go out from on_state when due; a snapshot that came before its due time and
     was not superseded is published by the bridge's timer (the service stopped ticking)."""
-    cfg = make_config(broker, prefix, state_rate_hz=10.0)
+    # 2 Hz: the second snapshot must come before the next state is due, half a period
+    # (0.25 s) after the first went out, to be early; at 10 Hz (50 ms) the broker's round
+    # trip of the first under a loaded full-suite run took longer (the second went out at
+    # once, 0.133 s after the first, as on time)
+    period = 0.5
+    cfg = make_config(broker, prefix, state_rate_hz=1.0 / period)
     async with subscriber(broker, [f"{prefix}/state"]) as sub, MqttBridge(cfg) as bridge:
         await _publisher_waiting(bridge)
         first = producer.snapshot()
+        handed = time.time()  # the publisher, waiting, decides to send the first after this
         bridge.on_state(first)  # due at once
         await sub.wait_for(lambda: len(sub.on("state")) == 1)
         last = producer.snapshot()
-        bridge.on_state(last)  # early: the next state is due 50 ms after the first
+        early = time.time() - handed
+        bridge.on_state(last)  # early: the next state is due half a period after the first
         await sub.wait_for(lambda: len(sub.on("state")) == 2)
         stats = bridge.stats()
     a, b = (StateMessage.model_validate(m) for m in sub.on("state"))
     assert (a.tick, b.tick) == (first.tick, last.tick)
-    # held for a period after its due time (in case a tick brought a fresher one); timers
-    # never fire early, so this bound cannot be broken by a slow machine
-    assert b.wall_time_s - a.wall_time_s >= 0.14
+    assert early < 0.5 * period, early  # the premise: it came before its due time
+    # held for a period after its due time (in case a tick brought a fresher one): due half
+    # a period after the first send was decided, which was after `handed`, so out 1.5
+    # periods after `handed` at the earliest. Timers never fire early, so a slow machine
+    # cannot break this bound (time.time against the bridge's monotonic timers: 1 ms)
+    assert b.wall_time_s - handed >= 1.5 * period - 1e-3
     assert (stats.states_published, stats.states_superseded) == (2, 0)
