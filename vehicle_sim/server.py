@@ -263,6 +263,7 @@ class SimServer:
         self._wall0 = 0.0
         self._unix0 = time.time()
         self.overruns = 0
+        self.slipped_s = 0.0  # simulated seconds the clock slipped in host stalls (`_run`)
         self.steps = 0
         self._steps_since_update = 0
 
@@ -397,6 +398,7 @@ class SimServer:
             n = int((target - self.state.t) / self.dt + 1e-9)
             if n > max_steps:
                 self.overruns += 1
+                self.slipped_s += (n - max_steps) * self.dt
                 self._wall0 += (n - max_steps) * self.dt / self.speed
                 n = max_steps
             for _ in range(n):

@@ -214,17 +214,38 @@ async def test_bad_bytes_are_dropped_and_counted() -> None:
 
 
 async def test_accelerated_rates_scale_with_speed() -> None:
+    loop = asyncio.get_running_loop()
     async with sim_and_gcs("px4", speed=10.0) as (sim, gcs):
         gcs.counts.clear()
-        t0 = sim.sim_time()
+        gcs.drain()
+        t0, w0, s0 = sim.sim_time(), loop.time(), sim.slipped_s
         await asyncio.sleep(1.0)
-        t1 = sim.sim_time()
-        n = gcs.counts.get("GLOBAL_POSITION_INT", 0)
-        expected = 50.0 * (t1 - t0)  # 50 Hz simulated
-        assert t1 - t0 > 8.5  # about 10 simulated seconds per wall second
-        assert abs(n - expected) < 0.1 * expected
-        assert abs(n - 500) < 75  # 50 Hz x speed 10 per wall second
+        t1, w1, s1 = sim.sim_time(), loop.time(), sim.slipped_s
         hb = gcs.counts.get("HEARTBEAT", 0)
+        # the position samples stamped within (t0, t1]: read until one stamped after t1 (the
+        # link keeps order), so none still in the socket is missed (counted at t1, 38 of 285
+        # were, on a host loaded beyond its cores)
+        stamps: list[float] = []
+
+        async def read_past_t1() -> None:
+            while True:
+                m = await gcs.queue.get()
+                if m.get_type() == "GLOBAL_POSITION_INT":
+                    if m.time_boot_ms / 1e3 > t1:
+                        return
+                    stamps.append(m.time_boot_ms / 1e3)
+
+        await asyncio.wait_for(read_past_t1(), 3.0)
+        n = sum(t0 < tb <= t1 for tb in stamps)
+        expected = 50.0 * (t1 - t0)  # 50 Hz simulated
+        # 10 simulated seconds per wall second, less what the clock slipped in host stalls
+        # (by design, as a lockstep SITL's: judged against wall time alone, a full-suite run's
+        # pauses failed this test); within 0.2 s of flight (the steps of the last wake-ups)
+        assert abs((t1 - t0) + (s1 - s0) - 10.0 * (w1 - w0)) < 0.2, (t1 - t0, s1 - s0, w1 - w0)
+        assert t1 - t0 > 5.0  # and it did run accelerated
+        # (a host that cannot keep up gets fewer: one sample per wake-up of catch-up steps;
+        # 2.7-3.7 % fewer on 2 cores with 3 busy loops beside it)
+        assert abs(n - expected) < 0.1 * expected, (n, expected)
         assert abs(hb - (t1 - t0)) <= 2
 
 
