@@ -1578,6 +1578,7 @@ class GuidanceLaw:
                 if latch:
                     sep_side = np.zeros((n, n), dtype=np.intp)
                     sep_side[ii, jj] = side_now
+                in_eq10 = duv_z_le(duv, reach_u)  # pairs inside eq 10's domain
                 cap_r = prm.capture_r_m
                 if gamma_stopped and cap_r > 0.0 and self.plant == Plant.FW:
                     # robustness extension: within capture_r of its slot a fixed-wing pursues
@@ -1610,7 +1611,7 @@ class GuidanceLaw:
                         & (dist_goal[jj] < cap_r)
                         & ~(episode[ii] | episode[jj] | repelled[ii] | repelled[jj])
                         & ((acc[:, 0] != 0.0) | (acc[:, 1] != 0.0))
-                        & ~duv_z_le(duv, reach_u)
+                        & ~in_eq10
                     )
                     if np.count_nonzero(both):
                         kb = _nz(both)
@@ -1623,7 +1624,7 @@ class GuidanceLaw:
                         acc[kb[miss >= prm.sep_d_m]] = 0.0
                 u_beta[:, 0] += np.bincount(ii, weights=acc[:, 0], minlength=n)
                 u_beta[:, 1] += np.bincount(ii, weights=acc[:, 1], minlength=n)
-                busy = (acc[:, 0] != 0.0) | (acc[:, 1] != 0.0) | (duv_z_le(duv, reach_u) & ctrl[jj])
+                busy = (acc[:, 0] != 0.0) | (acc[:, 1] != 0.0) | (in_eq10 & ctrl[jj])
                 separating[ii[busy]] = True
             zuv = np.sqrt(duv[:, 0] ** 2 + duv[:, 1] ** 2)
             nhat = unit_normals(duv, zuv)

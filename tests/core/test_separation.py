@@ -22,7 +22,7 @@ from guidance.core.scenario import Formation, Obstacles, Scenario, StartState
 from guidance.core.separation import cpa, pairs_clear, pursuit_miss, separation_accel
 from guidance.metrics import compute_metrics
 from guidance.mission import load_mission
-from guidance.simulate import simulate
+from guidance.simulate import airframe_limits, make_law, simulate
 
 D_SEP, HORIZON, T_FLOOR, GAIN, A_MAX = 0.6, 3.0, 0.25, 1.0, 40.0
 
@@ -312,22 +312,16 @@ def test_pursuit_miss_clears_the_station_keepers_that_the_straight_cpa_does_not(
 def keepers_s_min(monkeypatch: pytest.MonkeyPatch, judge_arcs: bool) -> float:
     """Closed loop of the S6 mission's law at its target (navigation point stopped, station
     keeping as in the service) from the recorded geometry, on vehicle_sim's plant for 3 s."""
-    from vehicle_sim.world import AirframeLimits, PlantState, fw_steps
+    from vehicle_sim.world import PlantState, fw_steps
 
     if not judge_arcs:  # E4 as before: no pair clears along its arcs
         monkeypatch.setattr(sep, "pursuit_miss", lambda *a, **k: np.zeros(a[5].size))
     mission = Path(__file__).resolve().parents[2] / "missions" / "paper-fig13-multi-obstacle.yaml"
     sc = load_mission(mission).to_scenario(navigation=NavMode.STATIC)
-    lw = GuidanceLaw(
-        sc.formation, sc.params, sc.limits, sc.method, sc.plant, 1.0 / sc.control_rate_hz,
-        tau_heading_s=0.05, tau_speed_s=0.1, inner_dt_s=sc.physics_dt_s,
-        altitude_m=sc.altitude_m, keep_arrived=True,
-    )  # fmt: skip
-    lim = sc.limits
-    air = AirframeLimits(
-        v_min_m_s=lim.v_min_m_s, v_max_m_s=lim.v_max_m_s, r_min_m=lim.r_min_m,
-        n_max_m_s2=lim.n_max_m_s2, a_t_max_m_s2=lim.a_t_max_m_s2,
-    )  # fmt: skip
+    air = airframe_limits(sc)
+    lw = make_law(sc, air, keep_arrived=True)
+    dt = sc.physics_dt_s
+    steps = round(1.0 / (sc.control_rate_hz * dt))
     q, psi, v = (np.array(a) for a in S6_KEEPERS)
     plant = PlantState.initial(q, psi, v, t=0.0)
     state = lw.initial_state(q, 0.0)
@@ -335,7 +329,7 @@ def keepers_s_min(monkeypatch: pytest.MonkeyPatch, judge_arcs: bool) -> float:
     for _ in range(60):
         state, out = lw.tick(state, plant.q, plant.psi, plant.v, sc.obstacles, plant.t)
         sp = out.setpoint
-        plant = fw_steps(plant, sp.heading_rad, sp.speed_m_s, np.zeros(5), air, 0.01, 5, None)
+        plant = fw_steps(plant, sp.heading_rad, sp.speed_m_s, np.zeros(5), air, dt, steps, None)
         d = plant.q[:, None] - plant.q[None]
         s_min = min(s_min, float(np.min(np.hypot(d[..., 0], d[..., 1]) + 9.0 * np.eye(5))))
     assert bool(np.all(state.arrived))  # all five station keeping at their slots
