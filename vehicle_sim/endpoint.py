@@ -112,6 +112,9 @@ class AircraftLink(asyncio.DatagramProtocol):
             self.mav.signing.allow_unsigned_callback = None
         self.fault_in = fault_in
         self.fault_out = fault_out
+        # outbound message types lost every time (a GCS's handling of, say, every
+        # COMMAND_ACK lost on the way back while the command itself took effect)
+        self.drop_out_types: frozenset[str] = frozenset()
         self.stats = LinkStats()
         self.mission_upload: int | None = None  # items still expected in an upload
         self.mission_upload_n = 0
@@ -325,6 +328,10 @@ class AircraftLink(asyncio.DatagramProtocol):
             log.exception("aircraft %d: cannot pack %s", self.ap.system_id, msg.get_type())
             return
         self.stats.tx_messages += 1
+        if self.drop_out_types and msg.get_type() in self.drop_out_types:
+            self.fault_out.stats.offered += 1
+            self.fault_out.stats.dropped += 1
+            return
         for d in self.fault_out.plan():
             if d <= 0.0:
                 self._sendto(data, self.remote)

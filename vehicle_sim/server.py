@@ -583,6 +583,11 @@ class SimServer:
         if direction not in ("both", "in", "out"):
             raise ValueError(f"direction must be both, in or out, got {direction!r}")
 
+    def drop_outbound(self, aircraft_id: str, *msg_types: str) -> None:
+        """Lose every message of these types the aircraft sends (e.g. "COMMAND_ACK": each
+        command still takes effect, its answer never arrives); none given: stop dropping."""
+        self.link(aircraft_id).drop_out_types = frozenset(msg_types)
+
     def cut_link(self, aircraft_id: str) -> None:
         link = self.link(aircraft_id)
         link.fault_in.is_cut = link.fault_out.is_cut = True

@@ -249,6 +249,10 @@ class Adapter:
         """In a mode the autopilot flies by itself safely (loiter / hold / return)."""
         raise NotImplementedError
 
+    def shows_mode(self, spec: CommandSpec, custom_mode: int) -> bool:
+        """A heartbeat's custom_mode is the mode this DO_SET_MODE asks for."""
+        raise NotImplementedError
+
     def mode_name(self, custom_mode: int) -> str:
         raise NotImplementedError
 
@@ -319,6 +323,10 @@ class ArduPlaneAdapter(Adapter):
 
     def is_handed_back(self, custom_mode: int) -> bool:
         return custom_mode in (PLANE_LOITER, PLANE_RTL, PLANE_CIRCLE, PLANE_AUTO)
+
+    def shows_mode(self, spec: CommandSpec, custom_mode: int) -> bool:
+        # ArduPlane's custom_mode is the mode number DO_SET_MODE's param2 names
+        return spec.command == mavlink.MAV_CMD_DO_SET_MODE and custom_mode == int(spec.params[1])
 
     def mode_name(self, custom_mode: int) -> str:
         return _PLANE_NAMES.get(custom_mode, f"MODE{custom_mode}")
@@ -448,6 +456,14 @@ class Px4Adapter(Adapter):
     def is_handed_back(self, custom_mode: int) -> bool:
         main, sub = self.main_sub(custom_mode)
         return main == PX4_MAIN_AUTO and sub in (PX4_AUTO_LOITER, PX4_AUTO_RTL, PX4_AUTO_MISSION)
+
+    def shows_mode(self, spec: CommandSpec, custom_mode: int) -> bool:
+        # PX4 packs (main, sub) into custom_mode; a main mode without sub modes reports 0
+        if spec.command != mavlink.MAV_CMD_DO_SET_MODE:
+            return False
+        main, sub = self.main_sub(custom_mode)
+        want_main, want_sub = int(spec.params[1]), int(spec.params[2])
+        return main == want_main and (sub == want_sub or main != PX4_MAIN_AUTO)
 
     def mode_name(self, custom_mode: int) -> str:
         main, sub = self.main_sub(custom_mode)

@@ -604,14 +604,49 @@ class VehicleProxy:
 
         await self.command(arm_command(True))
 
+    async def switch_mode(self, spec: CommandSpec) -> None:
+        """A mode change (DO_SET_MODE), done at its accepted COMMAND_ACK or at the first
+        heartbeat heard after it was sent that shows the new mode, whichever comes first.
+
+        Under loss the ACK can be lost on its way back while the autopilot has switched: the
+        command protocol then retries (one timeout each) and, with every ACK lost, fails
+        although the vehicle is in the mode. Meanwhile a PX4 aircraft released into OFFBOARD
+        flew the pre-switch "keep your course" stream outside the law (the lossy-links flight
+        under host load: uav2 entered the formation 3.7 s late, inside o1). Both autopilots
+        report their mode in every HEARTBEAT (1 Hz), so the switch is confirmed by it too.
+        A refusal still raises CommandRejected; a timeout with no heartbeat showing the
+        mode, CommandTimeout.
+        """
+        adapter = self._require_adapter()
+        sent = time.monotonic()
+
+        def shown() -> bool:
+            hb = self.heartbeat
+            return (
+                hb is not None and hb.rx_wall_s >= sent and adapter.shows_mode(spec, hb.custom_mode)
+            )
+
+        ack = asyncio.ensure_future(self.command(spec))
+        bound_s = (1 + self.command_retries) * self.command_timeout_s + 1.0  # outlasts the ACK's
+        mode = asyncio.ensure_future(self.wait_mode(shown, bound_s, spec.name))
+        try:
+            await asyncio.wait({ack, mode}, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            for f in (ack, mode):
+                f.cancel()
+            await asyncio.gather(ack, mode, return_exceptions=True)
+        if shown():
+            return
+        ack.result()  # accepted, or the refusal / timeout it raised
+
     async def set_guided(self) -> None:
-        await self.command(self._require_adapter().guided_mode())
+        await self.switch_mode(self._require_adapter().guided_mode())
 
     async def loiter(self) -> None:
-        await self.command(self._require_adapter().loiter_mode())
+        await self.switch_mode(self._require_adapter().loiter_mode())
 
     async def return_home(self) -> None:
-        await self.command(self._require_adapter().return_mode())
+        await self.switch_mode(self._require_adapter().return_mode())
 
     def setpoint_messages(
         self,

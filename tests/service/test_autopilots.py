@@ -63,6 +63,9 @@ def test_ardupilot_modes() -> None:
     assert ad.is_guided(15) and not ad.is_guided(12)
     assert ad.is_handed_back(12) and ad.is_handed_back(11) and not ad.is_handed_back(15)
     assert ad.mode_name(15) == "GUIDED"
+    # a heartbeat confirms the switch it shows (vehicle.switch_mode), and only that one
+    assert ad.shows_mode(spec, 15) and not ad.shows_mode(spec, 12)
+    assert ad.shows_mode(ad.loiter_mode(), 12) and not ad.shows_mode(ad.return_mode(), 12)
 
 
 def test_ardupilot_setpoint_messages() -> None:
@@ -102,6 +105,11 @@ def test_px4_modes() -> None:
     assert ad.is_handed_back(loiter) and not ad.is_guided(loiter)
     assert ad.mode_name(loiter) == "AUTO.LOITER"
     assert ad.stream_before_mode
+    # a heartbeat confirms the switch it shows: main and, in AUTO, sub mode
+    assert ad.shows_mode(off, 6 << 16) and not ad.shows_mode(off, loiter)
+    assert ad.shows_mode(ad.loiter_mode(), loiter)
+    assert not ad.shows_mode(ad.return_mode(), loiter)  # AUTO, but not RTL
+    assert ad.shows_mode(ad.return_mode(), (4 << 16) | (5 << 24))
 
 
 def test_px4_point_placement_is_the_local_frame_map() -> None:

@@ -121,6 +121,41 @@ async def test_follower_link_cut_others_reform_it_rejoins_its_failsafe_holds(fly
     assert flight.sim_collisions == []
 
 
+@pytest.mark.parametrize(("flavour", "guided"), [("px4", "OFFBOARD"), ("ardupilot", "GUIDED")])
+async def test_guided_switch_with_every_ack_lost_is_confirmed_by_the_heartbeat(
+    fly: Any, flavour: str, guided: str
+) -> None:
+    """Every COMMAND_ACK uav2 sends is lost until it is under the law; its switch to the
+    guided interface still takes effect. The heartbeat showing the mode confirms it, so it comes
+    under the law within about a heartbeat period of the others (by the ACK alone it would
+    never have: the start-up failed after the retries, while a PX4 aircraft, released into
+    OFFBOARD, flew the pre-switch stream outside the law)."""
+    record: dict[str, Any] = {}
+
+    async def during(service: Any, sim: Any) -> None:
+        sim.drop_outbound("uav2", "COMMAND_ACK")
+        await wait_for(
+            lambda: len(service.slots) > 1 and service.slots[1].phase is Phase.FORMATION, 30.0
+        )
+        record["t_in"] = service.t_s
+        record["stats"] = sim.stats("uav2")
+        truth = sim.truth()
+        record["mode"] = truth.modes[truth.index("uav2")]
+        sim.drop_outbound("uav2")  # answers again: the hand-back is confirmed as usual
+
+    flight = await fly("paper-fig7-formation.yaml", flavour, during=during)
+    st = record["stats"]
+    # the ACKs of its message-interval requests and of its switch (no other fault: only ACKs)
+    assert st["out_dropped"] >= 2, st
+    assert record["mode"] == guided
+    # the others came under the law at t = 0, uav2 at its first heartbeat after the switch
+    # (1 Hz), not after the retries' 4 s (1 s timeout, 3 retries)
+    assert record["t_in"] <= 1.5, record["t_in"]
+    assert flight.result.reason == "arrived"
+    assert set(flight.result.phases.values()) == {Phase.HANDED_BACK}
+    assert flight.metrics is not None and flight.metrics["collisions"] == 0
+
+
 async def test_signed_flight_and_unsigned_impostor_ignored(
     fly: Any, tmp_path: Path, missions_dir: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

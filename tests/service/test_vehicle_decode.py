@@ -15,7 +15,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from guidance.mavlink.autopilots import AutopilotKind
-from guidance.mavlink.errors import LinkTimeout
+from guidance.mavlink.errors import CommandRejected, CommandTimeout, LinkTimeout
 from guidance.mavlink.vehicle import VehicleClock, VehicleProxy, VehicleStateError
 
 
@@ -268,3 +268,70 @@ def test_held_aircraft_not_taken_as_moving_and_its_release_timed() -> None:
     reg2.handlers[1](gpi(1000, lat, lon, vn=0.0, ve=0.0, hdg_deg=0.0))
     reg2.handlers[1](gpi(1025, lat, lon, vn=0.0, ve=0.0, hdg_deg=0.0))
     assert w.state is not None and not w.state.held
+
+
+class AckLink(Registry):
+    """A link whose COMMAND_ACK is decided by the test: `answer` is awaited for the result
+    (CommandTimeout after `timeout_s` when it never resolves)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.answer: asyncio.Future[int] | None = None
+        self.commands: list[int] = []
+
+    async def command_long(self, system_id: int, comp: int, command: int, *a: Any, **k: Any) -> int:
+        self.commands.append(command)
+        assert self.answer is not None
+        try:
+            async with asyncio.timeout(k["timeout_s"] * (1 + k["retries"])):
+                return await asyncio.shield(self.answer)
+        except TimeoutError:
+            raise CommandTimeout(
+                command, system_id, "udpin://127.0.0.1:1", 1 + k["retries"]
+            ) from None
+
+
+def ack_proxy() -> tuple[AckLink, VehicleProxy]:
+    link = AckLink()
+    v = VehicleProxy(link, 1, name="uav1", url="udpin://127.0.0.1:1", command_timeout_s=0.1)
+    link.answer = asyncio.get_running_loop().create_future()
+    link.handlers[1](heartbeat(mavlink.MAV_AUTOPILOT_PX4, (4 << 16) | (3 << 24)))  # LOITER
+    return link, v
+
+
+async def test_switch_confirmed_by_a_heartbeat_showing_the_mode_when_its_ack_is_lost() -> None:
+    link, v = ack_proxy()
+    task = asyncio.create_task(v.set_guided())
+    await asyncio.sleep(0.01)
+    assert link.commands == [mavlink.MAV_CMD_DO_SET_MODE] and not task.done()
+    link.handlers[1](heartbeat(mavlink.MAV_AUTOPILOT_PX4, 6 << 16))  # OFFBOARD, no ACK
+    await asyncio.wait_for(task, 0.05)  # done at the heartbeat, long before the ACK's timeout
+    assert v.in_guided()
+
+
+async def test_switch_not_confirmed_by_another_mode_nor_by_an_old_heartbeat() -> None:
+    link, v = ack_proxy()
+    link.handlers[1](heartbeat(mavlink.MAV_AUTOPILOT_PX4, 6 << 16))  # OFFBOARD already
+    task = asyncio.create_task(v.loiter())  # asks AUTO.LOITER
+    await asyncio.sleep(0.01)
+    link.handlers[1](heartbeat(mavlink.MAV_AUTOPILOT_PX4, (4 << 16) | (5 << 24)))  # RTL
+    with pytest.raises(CommandTimeout):
+        await task  # neither the heartbeat heard before it nor RTL is the loiter it asked
+    # an accepted ACK still completes a switch the heartbeats do not (yet) show
+    link.answer = asyncio.get_running_loop().create_future()
+    task = asyncio.create_task(v.set_guided())
+    await asyncio.sleep(0.01)
+    link.answer.set_result(mavlink.MAV_RESULT_ACCEPTED)
+    await asyncio.wait_for(task, 0.05)
+
+
+async def test_switch_refused_raises_even_with_heartbeats_flowing() -> None:
+    link, v = ack_proxy()
+    task = asyncio.create_task(v.set_guided())
+    await asyncio.sleep(0.01)
+    link.handlers[1](heartbeat(mavlink.MAV_AUTOPILOT_PX4, (4 << 16) | (3 << 24)))  # still LOITER
+    link.answer.set_exception(
+        CommandRejected(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_RESULT_TEMPORARILY_REJECTED, 1)
+    )
+    with pytest.raises(CommandRejected, match="TEMPORARILY_REJECTED"):
+        await task
