@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 # COM_OF_LOSS_T (the simulator in another process kept flying and fell back to Hold).
 from guidance.core import separation as sep
 from guidance.core.formation_law import GuidanceLaw, promote_leader
-from guidance.core.kinematics import predict_on_arc, velocity
+from guidance.core.kinematics import predict_on_arc, turn_rate_limit, velocity
 from guidance.core.scenario import Formation, Obstacles, Scenario
 from guidance.errors import GuidanceError
 from guidance.events import (
@@ -218,6 +218,9 @@ LATE_YIELD_S = 0.02
 # vehicle s; `_clear_to_hand_back`), station keeping until then, at most HANDBACK_WAIT_S longer
 HANDBACK_CLEAR_S = 1.0
 HANDBACK_WAIT_S = 3.0
+# ... and none would meet on its way onto its loiter circle, flown over this long (vehicle s;
+# at the station keepers' 1 m/s a spread circle 2-3 m away is reached in about that time)
+HANDBACK_ENTRY_S = 3.0
 
 
 @dataclass
@@ -873,14 +876,33 @@ class FormationService:
 
     def _clear_to_hand_back(self) -> bool:
         """Whether the aircraft still flying keep the loiter spread's margin (2 d_coll + 0.2 m)
-        from each other over the next HANDBACK_CLEAR_S on their present velocities. Once handed
-        back nobody separates them: two station-keeping aircraft converging at 0.7 m were
-        handed back and flew into each other on the way to their circles (S1, lossy links)."""
+        from each other over the next HANDBACK_CLEAR_S on their present velocities, and on
+        their ways onto the loiter circles they are about to be sent to (HANDBACK_ENTRY_S,
+        `separation.loiter_entry_miss`). Once handed back nobody separates them: two
+        station-keeping aircraft converging at 0.7 m were handed back and flew into each
+        other on the way to their circles (S1, lossy links); so did two that were apart, each
+        turning round onto its circle (the same flight, once in 100 runs under host load)."""
         q, psi, v, ok = self._fleet_arrays(time.monotonic(), count=False)
         on = (Phase.FORMATION, Phase.ARRIVED)
-        idx = np.flatnonzero(np.array([s.phase in on for s in self.slots]) & ok)
+        present = np.array([s.phase in on for s in self.slots]) & ok
+        idx = np.flatnonzero(present)
         d = 2.0 * self.scenario.params.d_coll_u_m + 0.2
-        return sep.pairs_clear(q[idx], velocity(psi[idx], v[idx]), HANDBACK_CLEAR_S, d)
+        if not sep.pairs_clear(q[idx], velocity(psi[idx], v[idx]), HANDBACK_CLEAR_S, d):
+            return False
+        r = self._loiter_radius()
+        if self.config.final_action != "loiter" or r is None or idx.size < 2:
+            return True
+        centres = self.loiter_centres(q, psi, present)
+        if centres is None:  # (loitering in place: no way to fly)
+            return True
+        lim = self.scenario.limits
+        v_fly = np.clip(v[idx], lim.v_min_m_s, lim.v_max_m_s)
+        dt = 1.0 / self.scenario.control_rate_hz
+        miss = sep.loiter_entry_miss(
+            q[idx], psi[idx], v_fly, centres[idx], r, turn_rate_limit(v_fly, lim), dt,
+            HANDBACK_ENTRY_S, dt,
+        )  # fmt: skip
+        return miss >= d
 
     def _fleet_arrays(
         self, wall: float, count: bool = True

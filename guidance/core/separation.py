@@ -32,6 +32,8 @@ Only `ltm-apf` uses E4; `apf` and `ltm-literal` stay the paper's baseline and th
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -228,3 +230,53 @@ def pursuit_miss(
         best = np.minimum(best, np.hypot(x[a] - x[b], y[a] - y[b]))
     out: FloatArray = best
     return out
+
+
+def loiter_entry_miss(
+    q: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    centre: FloatArray,
+    radius_m: float,
+    w_lim: FloatArray,
+    lead_s: float,
+    horizon_s: float,
+    dt_s: float,
+) -> float:
+    """The least distance between any two aircraft over horizon_s while each flies from
+    where it is onto its clockwise loiter circle (centre (N, 2), radius_m): the loiter
+    vector field heading phi - pi/2 - atan(2 (rd - r) / r), phi the bearing from the centre
+    and rd the distance to it (vehicle_sim's LOITER; the usual fixed-wing loiter guidance,
+    clockwise as PX4's and ArduPlane's default), tracked at the turn rate
+    clip(wrap(field - psi) / lead_s, -w_lim, w_lim), at constant speed v.
+
+    Station keepers circle slots 1.5 m apart, each at any heading, and their loiter circles
+    are spread metres away: two on their way there, each turning round, met (S1 with lossy
+    links: uav1 and uav3 touched 0.8 s after both entered AUTO.LOITER, once in 100 runs).
+    Once handed back nobody separates them, so the service hands back only when these
+    paths keep clear (guidance.service._clear_to_hand_back).
+    """
+    if not (lead_s > 0.0 and horizon_s > 0.0 and dt_s > 0.0 and radius_m > 0.0):
+        raise ValueError(
+            f"loiter_entry_miss: need radius, lead, horizon, dt > 0, got {radius_m}, {lead_s}, "
+            f"{horizon_s}, {dt_s}"
+        )
+    n = q.shape[0]
+    if n < 2:
+        return math.inf
+    i, j = np.triu_indices(n, 1)
+    x, y, h = q[:, 0].copy(), q[:, 1].copy(), np.asarray(psi, dtype=np.float64).copy()
+    cx, cy = centre[:, 0], centre[:, 1]
+    best = float(np.min(np.hypot(x[i] - x[j], y[i] - y[j])))
+    for _ in range(max(1, int(np.ceil(horizon_s / dt_s - 1e-9)))):
+        rx, ry = x - cx, y - cy
+        field = (
+            np.arctan2(ry, rx)
+            - 0.5 * np.pi
+            - np.arctan(2.0 * (np.hypot(rx, ry) - radius_m) / radius_m)
+        )
+        h = h + np.clip(wrap(field - h) / lead_s, -w_lim, w_lim) * dt_s
+        x = x + v * np.cos(h) * dt_s
+        y = y + v * np.sin(h) * dt_s
+        best = min(best, float(np.min(np.hypot(x[i] - x[j], y[i] - y[j]))))
+    return best

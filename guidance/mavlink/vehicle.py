@@ -14,7 +14,7 @@ import asyncio
 import logging
 import math
 import time
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator, Callable, Coroutine
 from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
@@ -595,9 +595,18 @@ class VehicleProxy:
         raise LinkTimeout(self.url, self.command_timeout_s, f"PARAM_VALUE {name}")
 
     async def loiter_at(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> None:
-        """Loiter around a point (DO_REPOSITION); the autopilot's default radius."""
-        self._require_adapter()
-        await self.command_int(reposition_command(lat_deg, lon_deg, alt_amsl_m))
+        """Loiter around a point (DO_REPOSITION); the autopilot's default radius.
+
+        Where the autopilot enters a mode of its own for it (PX4: AUTO.LOITER), a heartbeat
+        showing that mode confirms it as an ACK would (see `switch_mode`: the final action
+        of the lossy-links flight once went unconfirmed after 6 attempts); ArduPlane stays
+        in GUIDED, so there only the ACK can."""
+        adapter = self._require_adapter()
+        send = self.command_int(reposition_command(lat_deg, lon_deg, alt_amsl_m))
+        if not adapter.reposition_has_mode:
+            await send
+            return
+        await self._ack_or_mode(send, adapter.shows_reposition, "DO_REPOSITION")
 
     async def arm(self) -> None:
         from guidance.mavlink.autopilots import arm_command
@@ -618,17 +627,24 @@ class VehicleProxy:
         mode, CommandTimeout.
         """
         adapter = self._require_adapter()
+        await self._ack_or_mode(
+            self.command(spec), lambda mode: adapter.shows_mode(spec, mode), spec.name
+        )
+
+    async def _ack_or_mode(
+        self, send: Coroutine[Any, Any, int], shows: Callable[[int], bool], what: str
+    ) -> None:
+        """Await the command `send` until its ACK, or until a heartbeat heard after it was
+        sent shows the mode it asks for (`shows(custom_mode)`), whichever comes first."""
         sent = time.monotonic()
 
         def shown() -> bool:
             hb = self.heartbeat
-            return (
-                hb is not None and hb.rx_wall_s >= sent and adapter.shows_mode(spec, hb.custom_mode)
-            )
+            return hb is not None and hb.rx_wall_s >= sent and shows(hb.custom_mode)
 
-        ack = asyncio.ensure_future(self.command(spec))
+        ack = asyncio.ensure_future(send)
         bound_s = (1 + self.command_retries) * self.command_timeout_s + 1.0  # outlasts the ACK's
-        mode = asyncio.ensure_future(self.wait_mode(shown, bound_s, spec.name))
+        mode = asyncio.ensure_future(self.wait_mode(shown, bound_s, what))
         try:
             await asyncio.wait({ack, mode}, return_when=asyncio.FIRST_COMPLETED)
         finally:

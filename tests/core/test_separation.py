@@ -341,3 +341,72 @@ def test_station_keepers_judged_along_their_arcs_keep_apart(
 ) -> None:
     assert keepers_s_min(monkeypatch, True) >= LawParams().sep_d_m  # [0.82]
     assert keepers_s_min(monkeypatch, False) < 0.2  # d_coll: the recorded contact [0.145]
+
+
+# ---- loiter entries at the hand-back ------------------------------------------------------
+
+
+def sim_loiter_min_distance(
+    q: np.ndarray, psi: np.ndarray, v: np.ndarray, centre: np.ndarray, r: float, horizon_s: float
+) -> float:
+    """vehicle_sim's own LOITER (its guidance table and plant), every physics step."""
+    from vehicle_sim.autopilot import GuidanceTable, Kind, guidance_commands
+    from vehicle_sim.world import PlantState, fw_steps
+
+    sc = load_mission(Path(__file__).parents[2] / "missions" / "paper-fig8-obstacles.yaml")
+    lim = airframe_limits(sc.to_scenario())
+    n = q.shape[0]
+    table = GuidanceTable.create(n)
+    table.kind[:] = int(Kind.LOITER)
+    table.point[:] = centre
+    table.radius[:] = r
+    table.speed[:] = v
+    ps = PlantState.initial(q, psi, v)
+    best = math.inf
+    for _ in range(round(horizon_s / 0.01)):
+        h, spd, alt, active = guidance_commands(table, ps, lim)
+        ps = fw_steps(ps, h, spd, alt, lim, 0.01, 1, active)
+        d = np.hypot(*(ps.q[:, None, :] - ps.q[None, :, :]).transpose(2, 0, 1)) + 9 * np.eye(n)
+        best = min(best, float(d.min()))
+    return best
+
+
+def entry_miss(q: np.ndarray, psi: np.ndarray, v: np.ndarray, centre: np.ndarray) -> float:
+    lim = Limits()
+    return sep.loiter_entry_miss(q, psi, v, centre, 0.75, turn_rate_limit(v, lim), 0.05, 3.0, 0.05)
+
+
+def test_loiter_entries_that_cross_are_caught_and_parallel_ones_pass() -> None:
+    v = np.array([1.0, 1.0])
+    up = np.array([math.pi / 2, math.pi / 2])
+    q = np.array([[0.0, 0.0], [1.5, 0.0]])
+    # each one's circle lies beyond the other: both turn across the other's way
+    crossing = np.array([[3.6, 0.0], [-2.1, 0.0]])
+    # circles ahead-right of each (clockwise entry continues the present motion), 2.1 m apart
+    parallel = np.array([[0.75, 2.0], [2.25 + 0.6, 2.0]])
+    m_cross = entry_miss(q, up, v, crossing)
+    m_par = entry_miss(q, up, v, parallel)
+    assert m_cross < 0.3 < 0.6 < m_par
+    # a lone aircraft meets nobody
+    assert entry_miss(q[:1], up[:1], v[:1], crossing[:1]) == math.inf
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.lists(st.floats(-math.pi, math.pi), min_size=3, max_size=3),
+    st.floats(0.0, 2.0 * math.pi),
+    st.floats(1.0, 2.5),
+)
+def test_loiter_entry_model_flies_what_the_simulator_flies(
+    headings: list[float], shift_dir: float, speed: float
+) -> None:
+    """Station keepers 1.5 m apart at any headings, their circles spread and shifted as the
+    service's hand-back does: the model's least distance is the simulator's within 0.1 m."""
+    q = np.array([[0.0, 0.0], [1.5, 0.0], [0.75, 1.3]])
+    centre = 1.4 * (q - q.mean(axis=0)) + q.mean(axis=0)
+    centre = centre + 2.1 * np.array([math.cos(shift_dir), math.sin(shift_dir)])
+    psi = np.array(headings)
+    v = np.full(3, speed)
+    got = entry_miss(q, psi, v, centre)
+    want = sim_loiter_min_distance(q, psi, v, centre, 0.75, 3.0)
+    assert abs(got - want) < 0.1, (got, want)

@@ -125,11 +125,13 @@ async def test_follower_link_cut_others_reform_it_rejoins_its_failsafe_holds(fly
 async def test_guided_switch_with_every_ack_lost_is_confirmed_by_the_heartbeat(
     fly: Any, flavour: str, guided: str
 ) -> None:
-    """Every COMMAND_ACK uav2 sends is lost until it is under the law; its switch to the
-    guided interface still takes effect. The heartbeat showing the mode confirms it, so it comes
-    under the law within about a heartbeat period of the others (by the ACK alone it would
-    never have: the start-up failed after the retries, while a PX4 aircraft, released into
-    OFFBOARD, flew the pre-switch stream outside the law)."""
+    """Every COMMAND_ACK uav2 sends is lost; its commands still take effect. The heartbeat
+    showing the mode confirms its switch to the guided interface, so it comes under the law
+    within about a heartbeat period of the others (by the ACK alone it never would: the
+    start-up failed after the retries, while a PX4 aircraft, released into OFFBOARD, flew
+    the pre-switch stream outside the law). In PX4 the final loiter (DO_REPOSITION ->
+    AUTO.LOITER) is confirmed the same way; ArduPlane loiters in GUIDED, where only the ACK
+    can tell, so its ACKs are let through again for the hand-back."""
     record: dict[str, Any] = {}
 
     async def during(service: Any, sim: Any) -> None:
@@ -138,21 +140,22 @@ async def test_guided_switch_with_every_ack_lost_is_confirmed_by_the_heartbeat(
             lambda: len(service.slots) > 1 and service.slots[1].phase is Phase.FORMATION, 30.0
         )
         record["t_in"] = service.t_s
-        record["stats"] = sim.stats("uav2")
         truth = sim.truth()
         record["mode"] = truth.modes[truth.index("uav2")]
-        sim.drop_outbound("uav2")  # answers again: the hand-back is confirmed as usual
+        if flavour == "ardupilot":
+            sim.drop_outbound("uav2")
 
     flight = await fly("paper-fig7-formation.yaml", flavour, during=during)
-    st = record["stats"]
-    # the ACKs of its message-interval requests and of its switch (no other fault: only ACKs)
-    assert st["out_dropped"] >= 2, st
+    st = flight.sim.stats("uav2")
+    # its ACKs were lost (message intervals, the switch, in PX4 the loiter too; nothing else)
+    assert st["out_dropped"] >= (3 if flavour == "px4" else 2), st
     assert record["mode"] == guided
     # the others came under the law at t = 0, uav2 at its first heartbeat after the switch
     # (1 Hz), not after the retries' 4 s (1 s timeout, 3 retries)
     assert record["t_in"] <= 1.5, record["t_in"]
     assert flight.result.reason == "arrived"
     assert set(flight.result.phases.values()) == {Phase.HANDED_BACK}
+    assert flight.truth_modes["uav2"] == ("LOITER" if flavour == "px4" else "GUIDED")
     assert flight.metrics is not None and flight.metrics["collisions"] == 0
 
 

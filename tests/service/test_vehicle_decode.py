@@ -290,6 +290,11 @@ class AckLink(Registry):
                 command, system_id, "udpin://127.0.0.1:1", 1 + k["retries"]
             ) from None
 
+    async def command_int(
+        self, system_id: int, comp: int, frame: int, command: int, *a: Any, **k: Any
+    ) -> int:
+        return await self.command_long(system_id, comp, command, **k)
+
 
 def ack_proxy() -> tuple[AckLink, VehicleProxy]:
     link = AckLink()
@@ -334,4 +339,24 @@ async def test_switch_refused_raises_even_with_heartbeats_flowing() -> None:
         CommandRejected(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_RESULT_TEMPORARILY_REJECTED, 1)
     )
     with pytest.raises(CommandRejected, match="TEMPORARILY_REJECTED"):
+        await task
+
+
+async def test_px4_reposition_confirmed_by_auto_loiter_ardupilot_only_by_its_ack() -> None:
+    link, v = ack_proxy()
+    link.handlers[1](heartbeat(mavlink.MAV_AUTOPILOT_PX4, 6 << 16))  # OFFBOARD
+    task = asyncio.create_task(v.loiter_at(47.0, 8.0, 500.0))
+    await asyncio.sleep(0.01)
+    assert link.commands == [mavlink.MAV_CMD_DO_REPOSITION]
+    link.handlers[1](heartbeat(mavlink.MAV_AUTOPILOT_PX4, (4 << 16) | (3 << 24)))  # Hold
+    await asyncio.wait_for(task, 0.05)
+    # ArduPlane flies DO_REPOSITION in GUIDED: no heartbeat can tell, the ACK must
+    link = AckLink()
+    v = VehicleProxy(link, 1, name="uav1", url="udpin://127.0.0.1:1", command_timeout_s=0.1)
+    link.answer = asyncio.get_running_loop().create_future()
+    link.handlers[1](heartbeat(mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 15))  # GUIDED
+    task = asyncio.create_task(v.loiter_at(47.0, 8.0, 500.0))
+    await asyncio.sleep(0.01)
+    link.handlers[1](heartbeat(mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 15))
+    with pytest.raises(CommandTimeout):
         await task
