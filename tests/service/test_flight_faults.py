@@ -33,7 +33,13 @@ async def wait_for(cond: Any, timeout_s: float = 60.0, step_s: float = 0.02) -> 
 # converged) and twice mid-flight (an aircraft in a limit cycle at the full turn rate into an
 # obstacle: its reversing turn predicted on across the latency). With core keep_arrived,
 # D22 giving way to E4, the clear-moment hand-back and the prediction not past the heading
-# last sent: 60 of 60 clean, c_min 0.42-0.74 m, s_min 0.24-0.94 m.
+# last sent: 60 of 60 clean, c_min 0.42-0.74 m, s_min 0.24-0.94 m. On 2026-12-13 (RESULTS):
+# with a busy process beside it, a lost OFFBOARD ACK left an aircraft outside the law into o1
+# (now confirmed by the heartbeat too) and station keepers met on their ways onto their
+# loiter circles (now judged before the hand-back); then 100 of 100. Unloaded, 74 of 78:
+# 4 margin misses (0.14-0.23 m, no contact) by the rear aircraft, held at its start by a
+# lost OFFBOARD command until the resend a second later, catching up at 4 m/s past o1:
+# issue 4's known defect, and this test fails then.
 # the faults of the lossy-links flight on every link (also bench/bench_flights.py's `lossy`)
 LOSSY_LINK = {"loss": 0.10, "latency_s": 0.05, "jitter_s": 0.02}
 
