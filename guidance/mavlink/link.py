@@ -499,8 +499,12 @@ class MavlinkLink:
         *,
         timeout_s: float = 1.0,
         retries: int = 3,
+        first_timeout_s: float | None = None,
     ) -> int:
-        """COMMAND_LONG, awaiting COMMAND_ACK; resends with `confirmation` + 1 on a timeout."""
+        """COMMAND_LONG, awaiting COMMAND_ACK; resends with `confirmation` + 1 on a timeout.
+
+        first_timeout_s: a shorter wait before the first resend (an idempotent command whose
+        every lost second costs, see VehicleProxy.set_guided); the later ones wait timeout_s."""
         p = _floats(params, 7, "command_long params")
 
         def build(confirmation: int) -> Message:
@@ -508,7 +512,9 @@ class MavlinkLink:
                 target_system, target_component, command, min(confirmation, 255), *p
             )
 
-        return await self._command(target_system, command, build, timeout_s, retries)
+        return await self._command(
+            target_system, command, build, timeout_s, retries, first_timeout_s
+        )
 
     async def command_int(
         self,
@@ -546,9 +552,12 @@ class MavlinkLink:
         build: Callable[[int], Message],
         timeout_s: float,
         retries: int,
+        first_timeout_s: float | None = None,
     ) -> int:
         if not (timeout_s > 0 and math.isfinite(timeout_s)):
             raise ValueError(f"timeout_s must be > 0, got {timeout_s}")
+        if first_timeout_s is not None and not (0 < first_timeout_s <= timeout_s):
+            raise ValueError(f"first_timeout_s must be in (0, timeout_s], got {first_timeout_s}")
         if retries < 0:
             raise ValueError(f"retries must be >= 0, got {retries}")
         key = (target_system, command)
@@ -558,7 +567,9 @@ class MavlinkLink:
             q: asyncio.Queue[Message | None] = asyncio.Queue()
             self._acks[key] = q
             try:
-                return await self._command_attempts(key, build, timeout_s, retries, q)
+                return await self._command_attempts(
+                    key, build, timeout_s, retries, q, first_timeout_s or timeout_s
+                )
             finally:
                 del self._acks[key]
 
@@ -569,6 +580,7 @@ class MavlinkLink:
         timeout_s: float,
         retries: int,
         q: asyncio.Queue[Message | None],
+        first_timeout_s: float,
     ) -> int:
         target_system, command = key
         attempts = 0
@@ -586,7 +598,9 @@ class MavlinkLink:
                 self.send(build(attempts), target_system)
                 attempts += 1
             try:
-                ack = await self._next_ack(q, timeout_s)
+                # (an ACK of the first send arriving after its short wait still counts)
+                wait = first_timeout_s if attempts == 1 and not in_progress else timeout_s
+                ack = await self._next_ack(q, wait)
             except TimeoutError:
                 if in_progress:
                     # the vehicle said it is working on it, then went quiet

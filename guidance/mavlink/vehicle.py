@@ -536,7 +536,7 @@ class VehicleProxy:
             raise VehicleStateError(self.system_id, "no autopilot heartbeat heard yet")
         return self.adapter
 
-    async def command(self, spec: CommandSpec) -> int:
+    async def command(self, spec: CommandSpec, first_timeout_s: float | None = None) -> int:
         """Send an acknowledged command; CommandRejected / CommandTimeout from the link."""
         return await self.link.command_long(
             self.system_id,
@@ -545,6 +545,7 @@ class VehicleProxy:
             spec.params,
             timeout_s=self.command_timeout_s,
             retries=self.command_retries,
+            **({} if first_timeout_s is None else {"first_timeout_s": first_timeout_s}),
         )
 
     async def command_int(self, spec: IntCommandSpec) -> int:
@@ -613,7 +614,7 @@ class VehicleProxy:
 
         await self.command(arm_command(True))
 
-    async def switch_mode(self, spec: CommandSpec) -> None:
+    async def switch_mode(self, spec: CommandSpec, first_timeout_s: float | None = None) -> None:
         """A mode change (DO_SET_MODE), done at its accepted COMMAND_ACK or at the first
         heartbeat heard after it was sent that shows the new mode, whichever comes first.
 
@@ -628,7 +629,9 @@ class VehicleProxy:
         """
         adapter = self._require_adapter()
         await self._ack_or_mode(
-            self.command(spec), lambda mode: adapter.shows_mode(spec, mode), spec.name
+            self.command(spec, first_timeout_s),
+            lambda mode: adapter.shows_mode(spec, mode),
+            spec.name,
         )
 
     async def _ack_or_mode(
@@ -655,8 +658,18 @@ class VehicleProxy:
             return
         ack.result()  # accepted, or the refusal / timeout it raised
 
+    # The switch into the guided interface is first resent after this fraction of the
+    # command timeout (0.3 s of a 1 s timeout; the bundled simulator's lossy links have round
+    # trips of 0.1-0.14 s): a PX4 aircraft whose OFFBOARD command was lost stays held, or
+    # flies outside the law, until the resend, and the rear aircraft of the lossy-links
+    # flight, in 1 s late, caught up at 4 m/s and passed o1 at 0.14-0.23 m (margin 0.25 m)
+    # in 4 of 78 runs. A second DO_SET_MODE to the same mode changes nothing.
+    GUIDED_FIRST_RESEND = 0.3
+
     async def set_guided(self) -> None:
-        await self.switch_mode(self._require_adapter().guided_mode())
+        await self.switch_mode(
+            self._require_adapter().guided_mode(), self.GUIDED_FIRST_RESEND * self.command_timeout_s
+        )
 
     async def loiter(self) -> None:
         await self.switch_mode(self._require_adapter().loiter_mode())

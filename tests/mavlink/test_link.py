@@ -151,6 +151,38 @@ async def test_command_retried_then_acked(make_peer: Any) -> None:
     await link.close()
 
 
+async def test_first_resend_after_the_short_wait_then_the_full_timeout(make_peer: Any) -> None:
+    link = await udpin_link(heartbeat_hz=0)
+    p = make_peer(1)
+    await p.udp_to(link.local_address[1])
+    p.heartbeat()
+    await link.wait_for_system(1, timeout_s=2)
+    p.policy = lambda m, i: None  # never answers
+    t0 = time.monotonic()
+    with pytest.raises(CommandTimeout):
+        await link.command_long(1, 1, ARM, [1.0], timeout_s=0.3, retries=2, first_timeout_s=0.05)
+    elapsed = time.monotonic() - t0
+    assert p.copies[ARM] == 3
+    assert 0.05 + 2 * 0.3 <= elapsed < 3 * 0.3  # the first wait short, the others full
+    with pytest.raises(ValueError, match="first_timeout_s"):
+        await link.command_long(1, 1, ARM, [1.0], timeout_s=0.3, first_timeout_s=0.5)
+    # an ACK of the first send that comes after its short wait is still taken
+    loop = asyncio.get_running_loop()
+
+    def late_ack(m: Any, i: int) -> None:
+        if i == 0:
+            ack = mav2.MAVLink_command_ack_message(
+                ARM, mav2.MAV_RESULT_ACCEPTED, 0, 0, m.get_srcSystem(), m.get_srcComponent()
+            )
+            loop.call_later(0.1, p.send, ack)
+
+    p.copies[ARM] = 0
+    p.policy = late_ack
+    result = await link.command_long(1, 1, ARM, [1.0], timeout_s=0.3, first_timeout_s=0.05)
+    assert result == mav2.MAV_RESULT_ACCEPTED and p.copies[ARM] == 2  # resent once, meanwhile
+    await link.close()
+
+
 async def test_refusal_raises_command_rejected_with_names(make_peer: Any) -> None:
     link = await udpin_link(heartbeat_hz=0)
     p = make_peer(1)

@@ -38,8 +38,9 @@ async def wait_for(cond: Any, timeout_s: float = 60.0, step_s: float = 0.02) -> 
 # (now confirmed by the heartbeat too) and station keepers met on their ways onto their
 # loiter circles (now judged before the hand-back); then 100 of 100. Unloaded, 74 of 78:
 # 4 margin misses (0.14-0.23 m, no contact) by the rear aircraft, held at its start by a
-# lost OFFBOARD command until the resend a second later, catching up at 4 m/s past o1:
-# issue 4's known defect, and this test fails then.
+# lost OFFBOARD command until the resend a second later, catching up at 4 m/s past o1. With
+# the switch first resent after 0.3 s: 39 of 40, one contact of station keepers at the
+# target (issue 4's known defect; this test fails then).
 # the faults of the lossy-links flight on every link (also bench/bench_flights.py's `lossy`)
 LOSSY_LINK = {"loss": 0.10, "latency_s": 0.05, "jitter_s": 0.02}
 
