@@ -136,12 +136,18 @@ async def test_a_raising_handler_does_not_stop_the_link(make_peer: Any) -> None:
     await link.close()
 
 
-async def test_command_retried_then_acked(make_peer: Any) -> None:
+async def heard_peer(make_peer: Any) -> tuple[MavlinkLink, Any]:
+    """A udpin link and a peer (system 1) that has sent it a heartbeat."""
     link = await udpin_link(heartbeat_hz=0)
     p = make_peer(1)
     await p.udp_to(link.local_address[1])
     p.heartbeat()
     await link.wait_for_system(1, timeout_s=2)
+    return link, p
+
+
+async def test_command_retried_then_acked(make_peer: Any) -> None:
+    link, p = await heard_peer(make_peer)
     p.policy = lambda m, i: None if i < 2 else mav2.MAV_RESULT_ACCEPTED  # lose two copies
     result = await link.command_long(1, 1, ARM, [1.0], timeout_s=0.25, retries=3)
     assert result == mav2.MAV_RESULT_ACCEPTED
@@ -152,11 +158,7 @@ async def test_command_retried_then_acked(make_peer: Any) -> None:
 
 
 async def test_first_resend_after_the_short_wait_then_the_full_timeout(make_peer: Any) -> None:
-    link = await udpin_link(heartbeat_hz=0)
-    p = make_peer(1)
-    await p.udp_to(link.local_address[1])
-    p.heartbeat()
-    await link.wait_for_system(1, timeout_s=2)
+    link, p = await heard_peer(make_peer)
     p.policy = lambda m, i: None  # never answers
     t0 = time.monotonic()
     with pytest.raises(CommandTimeout):
@@ -184,11 +186,7 @@ async def test_first_resend_after_the_short_wait_then_the_full_timeout(make_peer
 
 
 async def test_refusal_raises_command_rejected_with_names(make_peer: Any) -> None:
-    link = await udpin_link(heartbeat_hz=0)
-    p = make_peer(1)
-    await p.udp_to(link.local_address[1])
-    p.heartbeat()
-    await link.wait_for_system(1, timeout_s=2)
+    link, p = await heard_peer(make_peer)
     p.policy = lambda m, i: mav2.MAV_RESULT_DENIED
     with pytest.raises(CommandRejected) as info:
         await link.command_long(1, 1, ARM, [1.0], timeout_s=0.5, retries=3)
@@ -201,11 +199,7 @@ async def test_refusal_raises_command_rejected_with_names(make_peer: Any) -> Non
 
 @pytest.mark.parametrize("retries", [0, 2])
 async def test_timeout_after_exactly_the_configured_retries(make_peer: Any, retries: int) -> None:
-    link = await udpin_link(heartbeat_hz=0)
-    p = make_peer(1)
-    await p.udp_to(link.local_address[1])
-    p.heartbeat()
-    await link.wait_for_system(1, timeout_s=2)
+    link, p = await heard_peer(make_peer)
     p.policy = lambda m, i: None  # never answers
     t0 = time.monotonic()
     with pytest.raises(CommandTimeout) as info:
@@ -221,11 +215,7 @@ async def test_timeout_after_exactly_the_configured_retries(make_peer: Any, retr
 
 
 async def test_in_progress_keeps_waiting_without_resending(make_peer: Any) -> None:
-    link = await udpin_link(heartbeat_hz=0)
-    p = make_peer(1)
-    await p.udp_to(link.local_address[1])
-    p.heartbeat()
-    await link.wait_for_system(1, timeout_s=2)
+    link, p = await heard_peer(make_peer)
 
     def policy(m: Any, i: int) -> int:
         async def later() -> None:
@@ -248,11 +238,7 @@ async def test_in_progress_keeps_waiting_without_resending(make_peer: Any) -> No
 
 
 async def test_ack_for_another_gcs_or_command_is_ignored(make_peer: Any) -> None:
-    link = await udpin_link(heartbeat_hz=0)
-    p = make_peer(1)
-    await p.udp_to(link.local_address[1])
-    p.heartbeat()
-    await link.wait_for_system(1, timeout_s=2)
+    link, p = await heard_peer(make_peer)
 
     def policy(m: Any, i: int) -> int | None:
         # an ACK of another command, then one addressed to GCS 254: neither is ours
@@ -267,11 +253,7 @@ async def test_ack_for_another_gcs_or_command_is_ignored(make_peer: Any) -> None
 
 
 async def test_command_int_fields(make_peer: Any) -> None:
-    link = await udpin_link(heartbeat_hz=0)
-    p = make_peer(1)
-    await p.udp_to(link.local_address[1])
-    p.heartbeat()
-    await link.wait_for_system(1, timeout_s=2)
+    link, p = await heard_peer(make_peer)
     cmd = 43000  # MAV_CMD_GUIDED_CHANGE_SPEED (ardupilotmega)
     res = await link.command_int(
         1, 1, mav2.MAV_FRAME_GLOBAL, cmd, (0.0, 7.5, 0.0, 0.0, 473977420, 85455940, 538.0),
@@ -308,11 +290,7 @@ async def test_concurrent_commands_to_two_systems(make_peer: Any) -> None:
 
 
 async def test_same_command_twice_at_once_is_serialised(make_peer: Any) -> None:
-    link = await udpin_link(heartbeat_hz=0)
-    p = make_peer(1)
-    await p.udp_to(link.local_address[1])
-    p.heartbeat()
-    await link.wait_for_system(1, timeout_s=2)
+    link, p = await heard_peer(make_peer)
     # ACKs carry no request id: two ARMs in flight could not be told apart, so the second
     # goes out only once the first is answered
     r = await asyncio.gather(
@@ -325,11 +303,7 @@ async def test_same_command_twice_at_once_is_serialised(make_peer: Any) -> None:
 
 
 async def test_set_message_interval(make_peer: Any) -> None:
-    link = await udpin_link(heartbeat_hz=0)
-    p = make_peer(1)
-    await p.udp_to(link.local_address[1])
-    p.heartbeat()
-    await link.wait_for_system(1, timeout_s=2)
+    link, p = await heard_peer(make_peer)
     link.set_message_interval(1, mav2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 50.0)
     (m,) = await p.wait_for("COMMAND_LONG")
     assert m.command == mav2.MAV_CMD_SET_MESSAGE_INTERVAL
@@ -345,11 +319,7 @@ async def test_set_message_interval(make_peer: Any) -> None:
 
 
 async def test_timesync_answered_and_measured(make_peer: Any) -> None:
-    link = await udpin_link(heartbeat_hz=0)
-    p = make_peer(1)
-    await p.udp_to(link.local_address[1])
-    p.heartbeat()
-    await link.wait_for_system(1, timeout_s=2)
+    link, p = await heard_peer(make_peer)
     # the vehicle asks (tc1 = 0): the link answers with its clock and echoes ts1
     before = time.monotonic_ns()
     p.send(mav2.MAVLink_timesync_message(0, 123456789))
@@ -412,11 +382,7 @@ async def test_udpout_to_a_closed_port_does_not_break_the_link() -> None:
 
 
 async def test_close_fails_what_is_waiting_at_once(make_peer: Any) -> None:
-    link = await udpin_link(heartbeat_hz=0)
-    p = make_peer(1)
-    await p.udp_to(link.local_address[1])
-    p.heartbeat()
-    await link.wait_for_system(1, timeout_s=2)
+    link, p = await heard_peer(make_peer)
     p.policy = lambda m, i: None
     cmd = asyncio.create_task(link.command_long(1, 1, ARM, [1], timeout_s=5.0, retries=3))
     msg = asyncio.create_task(link.wait_message(1, "ATTITUDE", timeout_s=5.0))
@@ -513,11 +479,7 @@ def cancel_on(link: MavlinkLink, sysid: int, msg_type: str, task: list[asyncio.T
 async def test_timesync_measurement_cancelled_as_its_answer_arrives_is_cancelled(
     make_peer: Any,
 ) -> None:
-    link = await udpin_link(heartbeat_hz=0)
-    p = make_peer(1)
-    await p.udp_to(link.local_address[1])
-    p.heartbeat()
-    await link.wait_for_system(1, timeout_s=2)
+    link, p = await heard_peer(make_peer)
     p.answer_timesync = lambda m: time.monotonic_ns()
     task: list[asyncio.Task[Any]] = []
     cancel_on(link, 1, "TIMESYNC", task)
@@ -528,11 +490,7 @@ async def test_timesync_measurement_cancelled_as_its_answer_arrives_is_cancelled
 
 
 async def test_command_cancelled_as_its_ack_arrives_is_cancelled(make_peer: Any) -> None:
-    link = await udpin_link(heartbeat_hz=0)
-    p = make_peer(1)
-    await p.udp_to(link.local_address[1])
-    p.heartbeat()
-    await link.wait_for_system(1, timeout_s=2)
+    link, p = await heard_peer(make_peer)
     p.policy = lambda m, i: 0  # ACCEPTED at once
     task: list[asyncio.Task[Any]] = []
     cancel_on(link, 1, "COMMAND_ACK", task)
@@ -549,11 +507,7 @@ async def test_command_cancelled_as_its_ack_arrives_is_cancelled(make_peer: Any)
 async def test_message_wait_cancelled_as_the_message_arrives_is_cancelled(
     make_peer: Any,
 ) -> None:
-    link = await udpin_link(heartbeat_hz=0)
-    p = make_peer(1)
-    await p.udp_to(link.local_address[1])
-    p.heartbeat()
-    await link.wait_for_system(1, timeout_s=2)
+    link, p = await heard_peer(make_peer)
     task: list[asyncio.Task[Any]] = []
     cancel_on(link, 1, "PARAM_VALUE", task)
     task.append(asyncio.create_task(link.wait_message(1, "PARAM_VALUE", 2.0)))
