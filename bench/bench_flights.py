@@ -55,6 +55,9 @@ async def fly_lossy() -> dict[str, str]:
         out["c_min"] = f"{m['min_clearance_m']:.3f}"
     if m["min_separation_m"] < prm.d_coll_u_m:
         out["s_min"] = f"{m['min_separation_m']:.3f}"
+    phases = {p.value for p in f.result.phases.values()}
+    if phases != {"handed_back"}:  # the test asserts every aircraft handed back
+        out["phases"] = str(sorted(phases))
     return out
 
 

@@ -253,13 +253,9 @@ class Adapter:
         """A heartbeat's custom_mode is the mode this DO_SET_MODE asks for."""
         raise NotImplementedError
 
-    # DO_REPOSITION puts the aircraft in a mode of its own, which a heartbeat then shows
-    # (`shows_reposition`); False where it is flown in the mode it was in (ArduPlane: GUIDED)
-    reposition_has_mode = False
-
-    def shows_reposition(self, custom_mode: int) -> bool:
-        """A heartbeat's custom_mode is the mode DO_REPOSITION puts the aircraft in."""
-        return False
+    # DO_REPOSITION puts the aircraft in `loiter_mode()`'s mode, which a heartbeat then shows;
+    # False where it is flown in the mode it was in (ArduPlane: GUIDED)
+    reposition_is_loiter_mode = False
 
     def mode_name(self, custom_mode: int) -> str:
         raise NotImplementedError
@@ -465,10 +461,7 @@ class Px4Adapter(Adapter):
         main, sub = self.main_sub(custom_mode)
         return main == PX4_MAIN_AUTO and sub in (PX4_AUTO_LOITER, PX4_AUTO_RTL, PX4_AUTO_MISSION)
 
-    reposition_has_mode = True  # AUTO.LOITER (navigator's reposition)
-
-    def shows_reposition(self, custom_mode: int) -> bool:
-        return self.main_sub(custom_mode) == (PX4_MAIN_AUTO, PX4_AUTO_LOITER)
+    reposition_is_loiter_mode = True  # AUTO.LOITER (navigator's reposition)
 
     def shows_mode(self, spec: CommandSpec, custom_mode: int) -> bool:
         # PX4 packs (main, sub) into custom_mode; a main mode without sub modes reports 0

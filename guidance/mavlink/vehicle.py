@@ -57,6 +57,7 @@ class LinkLike(Protocol):
         *,
         timeout_s: float,
         retries: int,
+        first_timeout_s: float | None = None,
     ) -> int: ...
 
     async def command_int(
@@ -545,7 +546,7 @@ class VehicleProxy:
             spec.params,
             timeout_s=self.command_timeout_s,
             retries=self.command_retries,
-            **({} if first_timeout_s is None else {"first_timeout_s": first_timeout_s}),
+            first_timeout_s=first_timeout_s,
         )
 
     async def command_int(self, spec: IntCommandSpec) -> int:
@@ -604,10 +605,13 @@ class VehicleProxy:
         in GUIDED, so there only the ACK can."""
         adapter = self._require_adapter()
         send = self.command_int(reposition_command(lat_deg, lon_deg, alt_amsl_m))
-        if not adapter.reposition_has_mode:
+        if not adapter.reposition_is_loiter_mode:
             await send
             return
-        await self._ack_or_mode(send, adapter.shows_reposition, "DO_REPOSITION")
+        loiter = adapter.loiter_mode()
+        await self._ack_or_mode(
+            send, lambda mode: adapter.shows_mode(loiter, mode), "DO_REPOSITION"
+        )
 
     async def arm(self) -> None:
         from guidance.mavlink.autopilots import arm_command

@@ -296,11 +296,14 @@ class AckLink(Registry):
         return await self.command_long(system_id, comp, command, **k)
 
 
-def ack_proxy() -> tuple[AckLink, VehicleProxy]:
+def ack_proxy(
+    autopilot: int = mavlink.MAV_AUTOPILOT_PX4, mode: int = (4 << 16) | (3 << 24)
+) -> tuple[AckLink, VehicleProxy]:
+    """An AckLink's proxy that has heard one heartbeat (default PX4 in AUTO.LOITER)."""
     link = AckLink()
     v = VehicleProxy(link, 1, name="uav1", url="udpin://127.0.0.1:1", command_timeout_s=0.1)
     link.answer = asyncio.get_running_loop().create_future()
-    link.handlers[1](heartbeat(mavlink.MAV_AUTOPILOT_PX4, (4 << 16) | (3 << 24)))  # LOITER
+    link.handlers[1](heartbeat(autopilot, mode))
     return link, v
 
 
@@ -351,10 +354,7 @@ async def test_px4_reposition_confirmed_by_auto_loiter_ardupilot_only_by_its_ack
     link.handlers[1](heartbeat(mavlink.MAV_AUTOPILOT_PX4, (4 << 16) | (3 << 24)))  # Hold
     await asyncio.wait_for(task, 0.05)
     # ArduPlane flies DO_REPOSITION in GUIDED: no heartbeat can tell, the ACK must
-    link = AckLink()
-    v = VehicleProxy(link, 1, name="uav1", url="udpin://127.0.0.1:1", command_timeout_s=0.1)
-    link.answer = asyncio.get_running_loop().create_future()
-    link.handlers[1](heartbeat(mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 15))  # GUIDED
+    link, v = ack_proxy(mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 15)  # GUIDED
     task = asyncio.create_task(v.loiter_at(47.0, 8.0, 500.0))
     await asyncio.sleep(0.01)
     link.handlers[1](heartbeat(mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 15))
