@@ -268,15 +268,20 @@ def loiter_entry_miss(
     x, y, h = q[:, 0].copy(), q[:, 1].copy(), np.asarray(psi, dtype=np.float64).copy()
     cx, cy = centre[:, 0], centre[:, 1]
     best = float(np.min(np.hypot(x[i] - x[j], y[i] - y[j])))
-    for _ in range(max(1, int(np.ceil(horizon_s / dt_s - 1e-9)))):
+    # Euler steps of a quarter of the lead at most, each one judged: at dt = lead the lag
+    # is a one-step jump, and the model then flew apart where the simulator's aircraft came
+    # 0.14 m closer (the service's own call has dt = lead = one control period).
+    sub = max(1, math.ceil(4.0 * dt_s / lead_s - 1e-9))
+    step = dt_s / sub
+    for _ in range(max(1, int(np.ceil(horizon_s / dt_s - 1e-9))) * sub):
         rx, ry = x - cx, y - cy
         field = (
             np.arctan2(ry, rx)
             - 0.5 * np.pi
             - np.arctan(2.0 * (np.hypot(rx, ry) - radius_m) / radius_m)
         )
-        h = h + np.clip(wrap(field - h) / lead_s, -w_lim, w_lim) * dt_s
-        x = x + v * np.cos(h) * dt_s
-        y = y + v * np.sin(h) * dt_s
+        h = h + np.clip(wrap(field - h) / lead_s, -w_lim, w_lim) * step
+        x = x + v * np.cos(h) * step
+        y = y + v * np.sin(h) * step
         best = min(best, float(np.min(np.hypot(x[i] - x[j], y[i] - y[j]))))
     return best

@@ -401,7 +401,7 @@ def test_loiter_entry_model_flies_what_the_simulator_flies(
     headings: list[float], shift_dir: float, speed: float
 ) -> None:
     """Station keepers 1.5 m apart at any headings, their circles spread and shifted as the
-    service's hand-back does: the model's least distance is the simulator's within 0.1 m."""
+    service's hand-back does: the model's least distance is the simulator's within 0.05 m."""
     q = np.array([[0.0, 0.0], [1.5, 0.0], [0.75, 1.3]])
     centre = 1.4 * (q - q.mean(axis=0)) + q.mean(axis=0)
     centre = centre + 2.1 * np.array([math.cos(shift_dir), math.sin(shift_dir)])
@@ -409,4 +409,4 @@ def test_loiter_entry_model_flies_what_the_simulator_flies(
     v = np.full(3, speed)
     got = entry_miss(q, psi, v, centre)
     want = sim_loiter_min_distance(q, psi, v, centre, 0.75, 3.0)
-    assert abs(got - want) < 0.1, (got, want)
+    assert abs(got - want) < 0.05, (got, want)
