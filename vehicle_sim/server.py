@@ -21,6 +21,9 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import heapq
+import itertools
+import logging
 import math
 import threading
 import time
@@ -66,6 +69,8 @@ from vehicle_sim.world import (
     fw_step,
     wrap,
 )
+
+log = logging.getLogger(__name__)
 
 AIRCRAFT_CONTACT_M = 0.2  # two aircraft closer than this: a collision (spec section 2 d_coll)
 MAV_SEVERITY_CRITICAL = 2
@@ -266,6 +271,10 @@ class SimServer:
         self.slipped_s = 0.0  # simulated seconds the clock slipped in host stalls (`_run`)
         self.steps = 0
         self._steps_since_update = 0
+        # messages in transit (link latency), released by the physics loop at their simulated
+        # due time (`call_later_sim`): (due, order, fn, args)
+        self._in_transit: list[tuple[float, int, Callable[..., Any], tuple[Any, ...]]] = []
+        self._transit_order = itertools.count()
 
     # -- construction helpers
     @classmethod
@@ -319,8 +328,24 @@ class SimServer:
         return int((self._unix0 + self.state.t) * 1e6)
 
     def call_later_sim(self, delay_s: float, fn: Callable[..., Any], *args: Any) -> None:
-        if self._loop is not None:
-            self._loop.call_later(delay_s / self.speed, fn, *args)
+        """Call fn(*args) once delay_s of simulated time has passed (a message in transit).
+
+        On the simulated clock, not the event loop's: in a host stall the clock slips, and a
+        wall-time timer then let a message spend less flight time in transit than the latency
+        set (a 1 s latency seen as 0.9 s under a loaded test run)."""
+        heapq.heappush(
+            self._in_transit, (self.state.t + delay_s, next(self._transit_order), fn, args)
+        )
+
+    def _release_due(self) -> None:
+        """Deliver the messages in transit whose due time has come, in due order."""
+        q = self._in_transit
+        while q and q[0][0] <= self.state.t + 1e-9:
+            _, _, fn, args = heapq.heappop(q)
+            try:
+                fn(*args)
+            except Exception:  # one bad delivery must not stop the world (as a loop callback)
+                log.exception("delivering a message in transit")
 
     # -- lifecycle
     async def start(self) -> SimServer:
@@ -403,6 +428,8 @@ class SimServer:
                 n = max_steps
             for _ in range(n):
                 self._physics_step()
+                if self._in_transit and self._in_transit[0][0] <= self.state.t + 1e-9:
+                    self._release_due()
                 # the autopilots' 20 Hz loop (modes, failsafes) at its own simulated times,
                 # also inside a batch of catch-up steps after a stall: checked only after the
                 # batch, a failsafe fired up to the batch's 0.2 s late

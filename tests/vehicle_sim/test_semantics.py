@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import itertools
 import math
+import time
 
 from pymavlink.dialects.v20 import common as c
 
@@ -290,6 +291,34 @@ async def test_latency_and_duplication_faults() -> None:
         # after any fixed wait (a host pause held one 0.5 s of flight past a 20 ms settle)
         m = await gcs.wait("GLOBAL_POSITION_INT", pred=lambda m: m.time_boot_ms / 1e3 > t_change)
         assert sim.sim_time() - m.time_boot_ms / 1000.0 >= 0.95
+
+
+async def test_link_latency_is_flight_time_across_a_host_stall() -> None:
+    """A message in transit ages by the latency set in simulated time, host stall or not: the
+    clock slips in a stall, and what is in transit waits with it (a wall-time timer let
+    the samples sent just before a stall arrive 0.1-0.4 s of flight early)."""
+    async with sim_and_gcs("px4", speed=10.0) as (sim, gcs):
+        sim.inject_fault("uav1", latency_s=0.5, direction="out")
+        t_change = sim.sim_time()
+        ages: list[float] = []
+        parser = c.MAVLink(None)
+        received = gcs.datagram_received
+
+        def stamp(data: bytes, addr: tuple[str, int]) -> None:
+            now = sim.sim_time()
+            for m in parser.parse_buffer(data) or []:
+                if m.get_type() == "GLOBAL_POSITION_INT" and m.time_boot_ms / 1e3 > t_change:
+                    ages.append(now - m.time_boot_ms / 1e3)
+            received(data, addr)
+
+        gcs.datagram_received = stamp  # type: ignore[method-assign]
+        await gcs.wait("GLOBAL_POSITION_INT", pred=lambda m: m.time_boot_ms / 1e3 > t_change)
+        slipped = sim.slipped_s
+        time.sleep(0.3)  # a host stall: 3 s of flight at 10x, all but 0.1 s of it slipped
+        await asyncio.sleep(0.2)
+        assert sim.slipped_s - slipped > 2.0
+        assert len(ages) > 10
+        assert min(ages) >= 0.5 - 1e-6, sorted(ages)[:5]
 
 
 async def test_px4_velocity_only_is_ignored_and_velocity_gives_the_path_direction() -> None:
