@@ -44,6 +44,13 @@ Where this departs from or extends the spec (each found by a failing case, see c
   the slot at up to the full turn rate;
 - D22's freeze of an arrived aircraft is the offline runner's; with `keep_arrived` (the
   service's station keeping) it stays under the law and moving for the others;
+- E7 (`keep_arrived`, moving navigation; departs from D5's navigation point that stops at
+  the target): once every active aircraft has arrived, or `keep_orbit_wait_s` after the
+  point stopped, it goes on round a clockwise circle of `keep_orbit_r_m` through the target
+  at `keep_orbit_v_m_s`, begun on the leader's heading, and the formation flies it rigidly
+  (fixed-wings cannot stop: each pursuing its own fixed slot, their loops drifted out of
+  phase and E4 threw one into a neighbour's, 9 of 16 seeds below sep_d in 20 s of keeping;
+  on the orbit 1.27 m and more; tests/core/test_station_keeping.py);
 - E6 (FW): a commanded heading into an obstacle's limit circle nearer than the turn radius
   plus `guard_react_s` of flight is turned to the circle's tangent (obstacle_guard), on a
   side latched while the guard turns it off that obstacle tick after tick (LawState.guard_latch);
@@ -668,6 +675,9 @@ class LawState:
     gamma_anchor: FloatArray  # (2,) q_gamma at gamma_anchor_t
     gamma_anchor_t: float
     gamma_target: FloatArray  # (2,) the target the anchor heads for
+    # E7 station-keeping orbit: when it began (NaN: not begun) and the heading it began on
+    orbit_t0: float
+    orbit_dir: float
     p_f: FloatArray  # (N,) filtered P (NaN before the first tick, D11)
     arrived: BoolArray
     arrival_t: FloatArray
@@ -1099,6 +1109,11 @@ class GuidanceLaw:
         # frozen obstacle, E4 at zero velocity) it met a neighbour circling its own slot
         # 1.5 m away (the takeoff join over MAVLink: 5 contacts in 40 runs)
         self.keep_arrived = bool(keep_arrived)
+        # E7: station keepers fly a rigid formation orbit (moving navigation only: with a
+        # static navigation point the target is the reference from the start)
+        self._orbit_on = (
+            self.keep_arrived and params.keep_orbit_r_m > 0.0 and params.nav_mode == NavMode.MOVING
+        )
         self.formation = formation
         self.params = params
         self.limits = limits
@@ -1162,6 +1177,8 @@ class GuidanceLaw:
             gamma_anchor=anchor,
             gamma_anchor_t=float(t0),
             gamma_target=np.array(f.target, dtype=np.float64),
+            orbit_t0=math.nan,
+            orbit_dir=math.nan,
             p_f=np.full(n, np.nan),
             arrived=np.zeros(n, dtype=bool),
             arrival_t=np.full(n, np.nan),
@@ -1194,8 +1211,25 @@ class GuidanceLaw:
         return q
 
     def gamma(self, state: LawState, t: float) -> tuple[FloatArray, FloatArray, bool]:
-        """D5: the navigation point q_gamma(t), its velocity p_gamma and whether it has stopped."""
+        """D5: the navigation point q_gamma(t), its velocity p_gamma and whether it has stopped.
+
+        With the E7 orbit begun (station keeping, `keep_arrived`): the point on the clockwise
+        circle of keep_orbit_r_m through the target, left at orbit_t0 on heading orbit_dir
+        and flown at keep_orbit_v_m_s; it never stops.
+        """
         target = state.gamma_target
+        if t >= state.orbit_t0:  # (NaN: not begun; before it began, as it was then)
+            prm = self.params
+            r, speed = prm.keep_orbit_r_m, prm.keep_orbit_v_m_s
+            th0 = state.orbit_dir + 0.5 * math.pi  # the target seen from the circle's centre
+            th = th0 - speed / r * (t - state.orbit_t0)
+            tx, ty = target.tolist()
+            return (
+                np.array((tx + r * (math.cos(th) - math.cos(th0)),
+                          ty + r * (math.sin(th) - math.sin(th0)))),
+                np.array((speed * math.sin(th), -speed * math.cos(th))),
+                False,
+            )  # fmt: skip
         # plain floats (2 components): the same IEEE operations as the array expressions
         tx, ty = target.tolist()
         ax, ay = state.gamma_anchor.tolist()
@@ -1213,6 +1247,11 @@ class GuidanceLaw:
             np.array((v_ref * ex, v_ref * ey)),
             False,
         )
+
+    def _gamma_stop_t(self, state: LawState) -> float:
+        """When the moving navigation point reaches the target (D5)."""
+        (ax, ay), (tx, ty) = state.gamma_anchor.tolist(), state.gamma_target.tolist()
+        return state.gamma_anchor_t + math.hypot(tx - ax, ty - ay) / self.params.v_ref_m_s
 
     # ------------------------------------------------------------------ tick
     def tick(
@@ -1288,7 +1327,17 @@ class GuidanceLaw:
                 gamma_anchor=gamma_anchor,
                 gamma_anchor_t=gamma_anchor_t,
                 gamma_target=np.array(f.target, dtype=np.float64),
+                orbit_t0=math.nan,  # (a new target: the orbit, if any, ends where it is)
+                orbit_dir=math.nan,
             )
+        if self._orbit_on and math.isnan(state.orbit_t0):
+            t_stop = self._gamma_stop_t(state)
+            if t >= t_stop and (
+                t >= t_stop + prm.keep_orbit_wait_s or bool(np.all(state.arrived | ~act))
+            ):
+                # the orbit begins on the leader's heading, so the slots start moving the
+                # way the formation is already flying round them
+                state = replace(state, orbit_t0=float(t), orbit_dir=float(psi[f.leader]))
         q_gamma, p_gamma, gamma_stopped = self.gamma(state, t)
 
         # arrival (D22): first entry into |q_i - g_i| <= r_goal
@@ -1702,6 +1751,8 @@ class GuidanceLaw:
             gamma_anchor=gamma_anchor,
             gamma_anchor_t=gamma_anchor_t,
             gamma_target=target[1],
+            orbit_t0=state.orbit_t0,
+            orbit_dir=state.orbit_dir,
             p_f=p_f,
             arrived=arrived,
             arrival_t=arrival_t,

@@ -155,6 +155,14 @@ class LawParams:
     # E1 refinement (extension, ltm-apf only): a gap whose sector contains the reference
     # bearing counts as on the latched side (avoidance_strategy.passage_side)
     e1_gap_ahead: bool = True
+    # E7 (extension beyond the paper and the spec; GuidanceLaw keep_arrived, the service's
+    # station keeping, in moving navigation): once the navigation point has stopped at the
+    # target and every active aircraft has arrived (or keep_orbit_wait_s has passed), it
+    # goes on round a clockwise circle of keep_orbit_r_m through the target at
+    # keep_orbit_v_m_s, and the formation flies it rigidly; 0 m keeps it at the target
+    keep_orbit_r_m: float = 1.0
+    keep_orbit_v_m_s: float = 1.5
+    keep_orbit_wait_s: float = 5.0
     extra: dict[str, float] = field(default_factory=dict)  # room for documented tuning knobs
 
     def __post_init__(self) -> None:
@@ -193,6 +201,14 @@ class LawParams:
         if not (math.isfinite(self.capture_r_m) and self.capture_r_m >= 0.0):
             raise ValueError(
                 f"LawParams.capture_r_m must be finite and >= 0, got {self.capture_r_m!r}"
+            )
+        for name in ("keep_orbit_r_m", "keep_orbit_wait_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"LawParams.{name} must be finite and >= 0, got {value!r}")
+        if not (math.isfinite(self.keep_orbit_v_m_s) and self.keep_orbit_v_m_s > 0.0):
+            raise ValueError(
+                f"LawParams.keep_orbit_v_m_s must be finite and > 0, got {self.keep_orbit_v_m_s!r}"
             )
         if len(self.k_p) != 3 or len(self.k_p_boost) != 3:
             raise ValueError("LawParams.k_p and k_p_boost must each have three entries")
