@@ -159,10 +159,14 @@ class LawParams:
     # station keeping, in moving navigation): once the navigation point has stopped at the
     # target and every active aircraft has arrived (or keep_orbit_wait_s has passed), it
     # goes on round a clockwise circle of keep_orbit_r_m through the target at
-    # keep_orbit_v_m_s, and the formation flies it rigidly; 0 m keeps it at the target
+    # keep_orbit_v_m_s, and the formation flies it rigidly; 0 m keeps it at the target.
+    # The wait is longer than the paper's arrival windows after the stop (S1, S6: 15 s, the
+    # point stopping at 8.5 s): a straggler that would still make it then chases a moving
+    # slot instead (5 s: S6 with noise and a tick of age, 2 of 96 seeds in at 17.8 s, not
+    # before 15 s; 8 s: the same 96 outcomes as without the orbit)
     keep_orbit_r_m: float = 1.0
     keep_orbit_v_m_s: float = 1.5
-    keep_orbit_wait_s: float = 5.0
+    keep_orbit_wait_s: float = 8.0
     extra: dict[str, float] = field(default_factory=dict)  # room for documented tuning knobs
 
     def __post_init__(self) -> None:
