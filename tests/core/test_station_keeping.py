@@ -132,13 +132,16 @@ def test_a_new_target_ends_the_orbit_where_the_point_is() -> None:
     assert step[0] > 0.0  # off to the new target, east
 
 
-def keeping_separation(seed: int, orbit: bool) -> tuple[float, float, float]:
-    """S1 flown from its start with station keeping on vehicle_sim's plant, with the wire's
-    noise (2 cm, 1 deg) for 30 s: (the least separation once all arrived, when all
-    arrived, the farthest any aircraft strays from its slot's circle)."""
+def keeping_separation(
+    seed: int, orbit: bool, mission: str = "paper-fig8-obstacles.yaml", flight_s: float = 30.0
+) -> tuple[float, float, float]:
+    """A mission (S1) flown from its start with station keeping on vehicle_sim's plant, with
+    the wire's noise (2 cm, 1 deg) for flight_s: (the least separation once all arrived,
+    when all arrived, the farthest any aircraft strays from its slot's circle).
+    bench/bench_station_keeping.py flies it over many seeds."""
     from vehicle_sim.world import PlantState, fw_steps
 
-    sc = load_mission(MISSIONS / "paper-fig8-obstacles.yaml").to_scenario()
+    sc = load_mission(MISSIONS / mission).to_scenario()
     if not orbit:
         sc = replace(sc, params=replace(sc.params, keep_orbit_r_m=0.0))
     air = airframe_limits(sc)
@@ -150,7 +153,7 @@ def keeping_separation(seed: int, orbit: bool) -> tuple[float, float, float]:
     state = law.initial_state(plant.q, 0.0)
     eye = 9.0 * np.eye(5)
     s_min, t_all, stray = math.inf, math.nan, 0.0
-    for _ in range(round(30.0 * sc.control_rate_hz)):
+    for _ in range(round(flight_s * sc.control_rate_hz)):
         seen = plant.q + rng.normal(0.0, 0.02, plant.q.shape)
         seen_psi = plant.psi + rng.normal(0.0, math.radians(1.0), 5)
         state, out = law.tick(state, seen, seen_psi, plant.v, sc.obstacles, plant.t)
