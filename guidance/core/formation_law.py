@@ -49,8 +49,9 @@ Where this departs from or extends the spec (each found by a failing case, see c
   point stopped, it goes on round a clockwise circle of `keep_orbit_r_m` through the target
   at `keep_orbit_v_m_s`, begun on the leader's heading, and the formation flies it rigidly
   (fixed-wings cannot stop: each pursuing its own fixed slot, their loops drifted out of
-  phase and E4 threw one into a neighbour's, 9 of 16 seeds below sep_d in 20 s of keeping;
-  on the orbit 1.27 m and more; tests/core/test_station_keeping.py);
+  phase and E4 threw one into a neighbour's; within 20 s of keeping S1 came below sep_d in
+  16 of 40 seeds, none on the orbit (1.24 m least), S6 in 17 of 40, 3 on it:
+  bench/bench_station_keeping.py, tests/core/test_station_keeping.py);
 - E6 (FW): a commanded heading into an obstacle's limit circle nearer than the turn radius
   plus `guard_react_s` of flight is turned to the circle's tangent (obstacle_guard), on a
   side latched while the guard turns it off that obstacle tick after tick (LawState.guard_latch);
