@@ -2,7 +2,8 @@
 
 Each mission is flown from its start with station keeping (GuidanceLaw keep_arrived, the
 service's default at the target) on vehicle_sim's plant with the wire's observation noise
-(2 cm, 1 deg) for 30 s, once with the formation orbit (E7, LawParams.keep_orbit_r_m) and once
+(2 cm, 1 deg) for 30 s, once with the formation orbit (E7, LawParams.keep_orbit_r_m = 1 m;
+off by default, see LawParams) and once
 with each aircraft pursuing its own fixed slot (keep_orbit_r_m = 0), per seed
 (tests/core/test_station_keeping.py: keeping_separation). Printed and appended to
 bench/RESULTS.md: the least separation once all had arrived (min, median, how many seeds
@@ -28,7 +29,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests" / "core"))
 
 from guidance.core.params import LawParams  # noqa: E402
-from tests.core.test_station_keeping import keeping_separation  # noqa: E402
+from tests.core.test_station_keeping import ORBIT_R_M, keeping_separation  # noqa: E402
 
 DEFAULT = ["paper-fig8-obstacles.yaml", "paper-fig13-multi-obstacle.yaml"]
 
@@ -47,7 +48,7 @@ def main() -> int:
             runs = np.array([keeping_separation(s, orbit, mission) for s in range(args.seeds)])
             s_min, t_all, stray = runs[:, 0], runs[:, 1], runs[:, 2]
             if not orbit:  # no circle: how far from the slot itself
-                stray = stray + 2.0 * LawParams().keep_orbit_r_m
+                stray = stray + 2.0 * ORBIT_R_M
             row = (
                 f"| {mission} | {'orbit' if orbit else 'own slot'} | {s_min.min():.3f} | "
                 f"{np.median(s_min):.3f} | {int(np.sum(s_min < sep_d))}/{args.seeds} | "

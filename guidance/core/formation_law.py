@@ -44,8 +44,9 @@ Where this departs from or extends the spec (each found by a failing case, see c
   the slot at up to the full turn rate;
 - D22's freeze of an arrived aircraft is the offline runner's; with `keep_arrived` (the
   service's station keeping) it stays under the law and moving for the others;
-- E7 (`keep_arrived`, moving navigation; departs from D5's navigation point that stops at
-  the target): once every active aircraft has arrived, or `keep_orbit_wait_s` after the
+- E7 (off by default: `keep_orbit_r_m` > 0, `keep_arrived`, moving navigation; departs
+  from D5's navigation point that stops at the target; see LawParams for why it is off):
+  once every active aircraft has arrived, or `keep_orbit_wait_s` after the
   point stopped, it goes on round a clockwise circle of `keep_orbit_r_m` through the target
   at `keep_orbit_v_m_s`, begun on the leader's heading, and the formation flies it rigidly
   (fixed-wings cannot stop: each pursuing its own fixed slot, their loops drifted out of
@@ -1110,8 +1111,9 @@ class GuidanceLaw:
         # frozen obstacle, E4 at zero velocity) it met a neighbour circling its own slot
         # 1.5 m away (the takeoff join over MAVLink: 5 contacts in 40 runs)
         self.keep_arrived = bool(keep_arrived)
-        # E7: station keepers fly a rigid formation orbit (moving navigation only: with a
-        # static navigation point the target is the reference from the start)
+        # E7 (off by default): station keepers fly a rigid formation orbit (moving
+        # navigation only: with a static navigation point the target is the reference
+        # from the start)
         self._orbit_on = (
             self.keep_arrived and params.keep_orbit_r_m > 0.0 and params.nav_mode == NavMode.MOVING
         )

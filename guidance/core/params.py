@@ -155,16 +155,21 @@ class LawParams:
     # E1 refinement (extension, ltm-apf only): a gap whose sector contains the reference
     # bearing counts as on the latched side (avoidance_strategy.passage_side)
     e1_gap_ahead: bool = True
-    # E7 (extension beyond the paper and the spec; GuidanceLaw keep_arrived, the service's
-    # station keeping, in moving navigation): once the navigation point has stopped at the
-    # target and every active aircraft has arrived (or keep_orbit_wait_s has passed), it
-    # goes on round a clockwise circle of keep_orbit_r_m through the target at
-    # keep_orbit_v_m_s, and the formation flies it rigidly; 0 m keeps it at the target.
-    # The wait is longer than the paper's arrival windows after the stop (S1, S6: 15 s, the
-    # point stopping at 8.5 s): a straggler that would still make it then chases a moving
-    # slot instead (5 s: S6 with noise and a tick of age, 2 of 96 seeds in at 17.8 s, not
-    # before 15 s; 8 s: the same 96 outcomes as without the orbit)
-    keep_orbit_r_m: float = 1.0
+    # E7 (extension beyond the paper and the spec, off by default; GuidanceLaw keep_arrived,
+    # the service's station keeping, in moving navigation): with keep_orbit_r_m > 0, once
+    # the navigation point has stopped at the target and every active aircraft has arrived
+    # (or keep_orbit_wait_s has passed), it goes on round a clockwise circle of
+    # keep_orbit_r_m through the target at keep_orbit_v_m_s, and the formation flies it
+    # rigidly. It keeps station keepers apart (bench/bench_station_keeping.py: S1 0 of 40
+    # seeds within sep_d, against 16 of 40 with each pursuing its own slot), but it is off:
+    # over MAVLink with lossy links 5 of 289 flights with it failed (79 of 80 without). Twice
+    # a straggler sent after the moving slot never came within r_goal of its own (the flight
+    # ran to its duration); once two keepers touched on the orbit, twice two aircraft after
+    # the hand-back (once 0.5 s into the orbit). With it on, the wait is longer than the
+    # paper's arrival windows after the stop (S1, S6: 15 s, the point stopping at 8.5 s): a
+    # straggler that would still make it otherwise chases a moving slot instead (5 s: S6
+    # with noise and a tick of age, 2 of 96 seeds in at 17.8 s, not before 15 s)
+    keep_orbit_r_m: float = 0.0
     keep_orbit_v_m_s: float = 1.5
     keep_orbit_wait_s: float = 8.0
     extra: dict[str, float] = field(default_factory=dict)  # room for documented tuning knobs

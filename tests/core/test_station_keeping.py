@@ -1,4 +1,5 @@
-"""E7: station keeping as a rigid formation orbit (GuidanceLaw keep_arrived, moving navigation).
+"""E7: station keeping as a rigid formation orbit (GuidanceLaw keep_arrived, moving navigation;
+off by default, LawParams.keep_orbit_r_m = 0: why is in LawParams).
 
 Once the navigation point has stopped at the target and every active aircraft has arrived (or
 keep_orbit_wait_s has passed), the point goes on round a clockwise circle through the target
@@ -31,8 +32,11 @@ FORMATION = Formation(A_PAPER, EPS, 4, TARGET)
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 
 
+ORBIT_R_M = 1.0  # E7 is off by default (LawParams.keep_orbit_r_m = 0): on here
+
+
 def law_for(keep: bool = True, **kw: object) -> GuidanceLaw:
-    params = replace(LawParams(), **kw)  # type: ignore[arg-type]
+    params = replace(LawParams(keep_orbit_r_m=ORBIT_R_M), **kw)  # type: ignore[arg-type]
     return GuidanceLaw(
         FORMATION, params, Limits(), Method.LTM_APF, Plant.FW, 0.05, keep_arrived=keep
     )
@@ -142,8 +146,7 @@ def keeping_separation(
     from vehicle_sim.world import PlantState, fw_steps
 
     sc = load_mission(MISSIONS / mission).to_scenario()
-    if not orbit:
-        sc = replace(sc, params=replace(sc.params, keep_orbit_r_m=0.0))
+    sc = replace(sc, params=replace(sc.params, keep_orbit_r_m=ORBIT_R_M if orbit else 0.0))
     air = airframe_limits(sc)
     law = make_law(sc, air, keep_arrived=True)
     rng = np.random.default_rng(seed)

@@ -153,16 +153,18 @@ async def test_paper_mission_meets_offline_acceptance(sid: str, flavour: str, fl
     assert set(flight.truth_modes.values()) <= allowed, flight.truth_modes
     assert flight.result.stats.ticks > 0
     # each truth sample is paired with the navigation point of its own time (D5: q_gamma
-    # moves at v_ref until it stops; then, station keeping, round E7's orbit at its own
-    # speed), not the tick's, which runs ahead of the truth by a stall
+    # moves at v_ref until it stops; then, with E7 on, round its orbit at its own speed),
+    # not the tick's, which runs ahead of the truth by a stall
     tr = flight.result.trajectory
     prm = flight.config.scenario.params
     step = np.hypot(*np.diff(tr.gamma, axis=0).T)
     dt = np.diff(tr.t)
     ok = np.isfinite(step) & (tr.t[:-1] >= 0.0)  # from t = 0
-    w = prm.keep_orbit_v_m_s / prm.keep_orbit_r_m
     line = ok & np.isclose(step, prm.v_ref_m_s * dt, rtol=1e-9, atol=1e-9)
-    arc = ok & np.isclose(step, 2.0 * prm.keep_orbit_r_m * np.sin(w * dt / 2.0), atol=1e-9)
+    arc = np.zeros_like(line)
+    if prm.keep_orbit_r_m > 0.0:  # (E7, off by default)
+        w = prm.keep_orbit_v_m_s / prm.keep_orbit_r_m
+        arc = ok & np.isclose(step, 2.0 * prm.keep_orbit_r_m * np.sin(w * dt / 2.0), atol=1e-9)
     still = ok & (step == 0.0)
     assert line.sum() > 10
     # every step is one of these but the one that stops it and the one that starts the orbit
