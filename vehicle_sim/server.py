@@ -332,7 +332,8 @@ class SimServer:
 
         On the simulated clock, not the event loop's: in a host stall the clock slips, and a
         wall-time timer then let a message spend less flight time in transit than the latency
-        set (a 1 s latency seen as 0.9 s under a loaded test run)."""
+        set (test_latency_and_duplication_faults failed so once under a loaded test run; a
+        0.5 s latency across a 0.3 s stall at 10x was 0.14 s)."""
         heapq.heappush(
             self._in_transit, (self.state.t + delay_s, next(self._transit_order), fn, args)
         )
