@@ -164,7 +164,7 @@ class LawParams:
     # seeds within sep_d, against 16 of 40 with each pursuing its own slot), but it is off:
     # over MAVLink with lossy links 5 of 289 flights with it failed (2 of 160 without). Twice
     # a straggler sent after the moving slot never came within r_goal of its own (the flight
-    # ran to its duration); once two keepers touched on the orbit, twice two aircraft after
+    # ran to its duration); once two touched while station keeping, twice two aircraft after
     # the hand-back (once 0.5 s into the orbit). With it on, the wait is longer than the
     # paper's arrival windows after the stop (S1, S6: 15 s, the point stopping at 8.5 s): a
     # straggler that would still make it otherwise chases a moving slot instead (5 s: S6
