@@ -162,7 +162,7 @@ class LawParams:
     # keep_orbit_r_m through the target at keep_orbit_v_m_s, and the formation flies it
     # rigidly. It keeps station keepers apart (bench/bench_station_keeping.py: S1 0 of 40
     # seeds within sep_d, against 16 of 40 with each pursuing its own slot), but it is off:
-    # over MAVLink with lossy links 5 of 289 flights with it failed (2 of 160 without). Twice
+    # over MAVLink with lossy links 5 of 289 flights with it failed (2 of 280 without). Twice
     # a straggler sent after the moving slot never came within r_goal of its own (the flight
     # ran to its duration); once two touched while station keeping, twice two aircraft after
     # the hand-back (once 0.5 s into the orbit). With it on, the wait is longer than the
