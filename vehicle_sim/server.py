@@ -429,7 +429,7 @@ class SimServer:
                 n = max_steps
             for _ in range(n):
                 self._physics_step()
-                if self._in_transit and self._in_transit[0][0] <= self.state.t + 1e-9:
+                if self._in_transit:
                     self._release_due()
                 # the autopilots' 20 Hz loop (modes, failsafes) at its own simulated times,
                 # also inside a batch of catch-up steps after a stall: checked only after the

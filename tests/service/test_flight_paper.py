@@ -153,23 +153,17 @@ async def test_paper_mission_meets_offline_acceptance(sid: str, flavour: str, fl
     assert set(flight.truth_modes.values()) <= allowed, flight.truth_modes
     assert flight.result.stats.ticks > 0
     # each truth sample is paired with the navigation point of its own time (D5: q_gamma
-    # moves at v_ref until it stops; then, with E7 on, round its orbit at its own speed),
-    # not the tick's, which runs ahead of the truth by a stall
+    # moves at v_ref until it stops), not the tick's, which runs ahead of the truth by a stall
     tr = flight.result.trajectory
-    prm = flight.config.scenario.params
+    v_ref = flight.config.scenario.params.v_ref_m_s
     step = np.hypot(*np.diff(tr.gamma, axis=0).T)
-    dt = np.diff(tr.t)
-    ok = np.isfinite(step) & (tr.t[:-1] >= 0.0)  # from t = 0
-    line = ok & np.isclose(step, prm.v_ref_m_s * dt, rtol=1e-9, atol=1e-9)
-    arc = np.zeros_like(line)
-    if prm.keep_orbit_r_m > 0.0:  # (E7, off by default)
-        w = prm.keep_orbit_v_m_s / prm.keep_orbit_r_m
-        arc = ok & np.isclose(step, 2.0 * prm.keep_orbit_r_m * np.sin(w * dt / 2.0), atol=1e-9)
-    still = ok & (step == 0.0)
-    assert line.sum() > 10
-    # every step is one of these but the one that stops it and the one that starts the orbit
-    assert np.count_nonzero(ok & ~(line | arc | still)) <= 2
-    if arc.any():
-        assert np.flatnonzero(line).max() < np.flatnonzero(arc).min()
+    target = flight.config.scenario.formation.target
+    reached = np.all(tr.gamma[1:] == target, axis=1)  # the step that stops it is shorter
+    moving = (step > 0.0) & np.isfinite(step) & ~reached & (tr.t[:-1] >= 0.0)  # from t = 0
+    assert moving.sum() > 10
+    dt = np.diff(tr.t)[moving]
+    assert np.allclose(step[moving], v_ref * dt, rtol=1e-9, atol=1e-9), np.max(
+        np.abs(step[moving] - v_ref * dt)
+    )
     if known:  # the known defect, after everything else was asserted (no contact)
         pytest.xfail(f"issue 4: {sid}-{flavour} missed {known} (no contact)")
