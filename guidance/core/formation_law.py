@@ -37,9 +37,7 @@ Where this departs from or extends the spec (each found by a failing case, see c
   aircraft under control, all of it for the one meeting an arrived aircraft; once the
   navigation point has stopped, a pair that E5 will fly to their slots (both within
   `capture_r_m`, outside eq 10's domain) is judged along those pursuit paths, not the
-  straight line (separation.pursuit_miss); at the target with `keep_arrived`, an aircraft
-  keeping station gives way to one still arriving: all of E4's correction and the pair's
-  eq 10 push are the keeper's (`sep_keeper_yields`);
+  straight line (separation.pursuit_miss);
 - D22 capture: while the slot lies inside the minimum turn circle, the FW flies straight
   (not while it separates from another aircraft, E4 or inside eq 10's domain);
   E5: within `capture_r_m` of the slot (and clear of obstacles, episodes and E4) it pursues
@@ -1584,21 +1582,6 @@ class GuidanceLaw:
             keep = ctrl[ii]
             ii, jj = ii[keep], jj[keep]
             duv = q[ii] - q[jj]
-            # the keeper's factor on a pair's eq 10 push (2: i keeps station and j still
-            # arrives, 0: the reverse, 1 otherwise), None where the rule does not apply
-            yields: FloatArray | None = None
-            if (
-                sep_on
-                and prm.sep_keeper_yields
-                and self.keep_arrived
-                and gamma_stopped
-                and ii.size
-                and np.count_nonzero(arrived)
-            ):
-                kept_i, kept_j = arrived[ii], arrived[jj]
-                mixed = ctrl[jj] & (kept_i != kept_j)
-                if np.count_nonzero(mixed):
-                    yields = np.where(mixed, np.where(kept_i, 2.0, 0.0), 1.0)
             if sep_on and ii.size:
                 # right of way: an arrived (frozen) aircraft does not manoeuvre, so the other
                 # takes the whole correction; two controlled aircraft share it in proportion
@@ -1606,10 +1589,6 @@ class GuidanceLaw:
                 # gives way to the one hemmed in by obstacles
                 pf_i, pf_j = p_f[ii], p_f[jj]
                 share = np.where(ctrl[jj], (pf_i + 1e-3) / (pf_i + pf_j + 2e-3), 1.0)
-                if yields is not None:
-                    # right of way at the target (LawParams.sep_keeper_yields): the keeper
-                    # takes the whole correction, the aircraft still arriving none
-                    share = np.where(yields > 1.0, 1.0, np.where(yields < 1.0, 0.0, share))
                 if prm.sep_overtake:
                     # robustness extension: the overtaking aircraft gives way (the rules of
                     # the air). i in the rear sector of j (within 60 deg of j's tail) on a
@@ -1703,8 +1682,6 @@ class GuidanceLaw:
             nhat = unit_normals(duv, zuv)
             s_u = zuv - prm.d_lim_u_m
             mag = prm.c1_beta * w3[ii] * barrier_force(s_u, prm.b1_bar, prm.c1_m, prm.rho1_m)
-            if yields is not None:  # (the damping below stays the pair's own)
-                mag = mag * yields
             h = bump_s(s_u, prm.rho1_m)
             radial = np.sum(nhat * (p[ii] - p[jj]), axis=1)
             force = (mag - prm.c2_beta * h * radial)[:, None] * nhat

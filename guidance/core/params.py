@@ -143,17 +143,6 @@ class LawParams:
     # E4 right of way (robustness extension): the overtaking aircraft takes the whole
     # correction (formation_law, E4 share; S4's in-trail followers at the gap)
     sep_overtake: bool = True
-    # E4 right of way at the target (robustness extension, ltm-apf with keep_arrived, the
-    # service's station keeping): once the navigation point has stopped, an aircraft that
-    # has arrived and keeps station gives way to one still arriving. It takes the whole E4
-    # correction of the pair and the pair's whole eq 10 push (twice its own, so the pair's
-    # total is the paper's), the arriving one none. The keeper has nowhere to be but round
-    # its slot; the arriving one must get through the keepers' loops to its own (S6: a
-    # straggler held off by the keeper between it and its slot, pair after pair, for up to 7
-    # s). Offline in S6 with the wire's noise, a tick of age and stalls, 400 seeds: 5 in
-    # after 15 s, against 16 with the pair shared as elsewhere. The overtaking rule above
-    # still comes first.
-    sep_keeper_yields: bool = True
     # E5 (extension, ltm-apf FW only): pure pursuit of the slot within this distance once the
     # reference has stopped (D22 capture); 0 disables (formation_law, FW kinematics)
     capture_r_m: float = 1.5

@@ -73,7 +73,6 @@ DIMENSIONS: dict[str, tuple[int, int]] = {
     "sep_latch": (0, 0),
     "sep_deadband_m": (1, 0),
     "sep_overtake": (0, 0),
-    "sep_keeper_yields": (0, 0),
     "capture_r_m": (1, 0),
     "e1_keep_side": (0, 0),
     "guard_react_s": (0, 1),

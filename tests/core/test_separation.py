@@ -309,9 +309,7 @@ def test_pursuit_miss_clears_the_station_keepers_that_the_straight_cpa_does_not(
     assert miss[0] >= LawParams().sep_d_m  # along their circles they clear sep_d
 
 
-def keepers_s_min(
-    monkeypatch: pytest.MonkeyPatch, judge_arcs: bool, keeper_yields: bool = True
-) -> float:
+def keepers_s_min(monkeypatch: pytest.MonkeyPatch, judge_arcs: bool) -> float:
     """Closed loop of the S6 mission's law at its target (navigation point stopped, station
     keeping as in the service) from the recorded geometry, on vehicle_sim's plant for 3 s."""
     from vehicle_sim.world import PlantState, fw_steps
@@ -320,7 +318,6 @@ def keepers_s_min(
         monkeypatch.setattr(sep, "pursuit_miss", lambda *a, **k: np.zeros(a[5].size))
     mission = Path(__file__).resolve().parents[2] / "missions" / "paper-fig13-multi-obstacle.yaml"
     sc = load_mission(mission).to_scenario(navigation=NavMode.STATIC)
-    sc = replace(sc, params=replace(sc.params, sep_keeper_yields=keeper_yields))
     air = airframe_limits(sc)
     lw = make_law(sc, air, keep_arrived=True)
     dt = sc.physics_dt_s
@@ -343,92 +340,7 @@ def test_station_keepers_judged_along_their_arcs_keep_apart(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     assert keepers_s_min(monkeypatch, True) >= LawParams().sep_d_m  # [0.82]
-    assert keepers_s_min(monkeypatch, True, False) >= LawParams().sep_d_m  # [0.82]
-    # the law of the recorded contact (before the keepers gave way, too): d_coll [0.145];
-    # the keepers' giving way alone, with the arcs judged straight, kept 0.41 m here
-    assert keepers_s_min(monkeypatch, False, False) < 0.2
-
-
-# ---- right of way at the target: the keeper gives way ------------------------------------
-
-
-def keeper_and_arriving(keep_arrived: bool, **kw: float | bool) -> np.ndarray:
-    """u of one tick: b (the leader) has arrived at its slot (10, 0) and loops north through
-    it at 1 m/s; a flies east at 2 m/s, 0.87 m from b, to its own slot (12, 0.3) beyond b
-    (inside eq 10's domain, and E4's straight-line miss is 0.04 m). No graph link, no
-    damping (c2_beta = 0), so the pair's push is E4 and eq 10's barrier alone."""
-    formation = Formation(
-        np.zeros((2, 2)), np.array([(2.0, 0.3), (0.0, 0.0)]), 1, np.array([10.0, 0.0])
-    )
-    prm = replace(LawParams(nav_mode=NavMode.STATIC, c2_beta=0.0), **kw)  # type: ignore[arg-type]
-    lw = GuidanceLaw(
-        formation, prm, Limits(), Method.LTM_APF, Plant.FW, 0.05, keep_arrived=keep_arrived
-    )
-    q = np.array([[9.2, 0.35], [10.0, 0.0]])
-    st0 = lw.initial_state(q, 0.0)
-    st0 = replace(st0, arrived=np.array([False, True]), arrival_t=np.array([np.nan, 0.0]))
-    psi, v = np.array([0.0, math.pi / 2]), np.array([2.0, 1.0])
-    return lw.tick(st0, q, psi, v, Obstacles.none(), 0.0)[1].u
-
-
-def test_a_station_keeper_takes_the_whole_push_of_a_pair_with_one_still_arriving() -> None:
-    alone = keeper_and_arriving(True, sep_enabled=False, c1_beta=0.0)  # no pair push at all
-    yields = keeper_and_arriving(True) - alone
-    shared = keeper_and_arriving(True, sep_keeper_yields=False) - alone
-    assert np.hypot(*shared[0]) > 5.0  # shared, the arriving one is pushed off too [10.5]
-    assert np.array_equal(yields[0], [0.0, 0.0])  # with the rule: not at all
-    # the keeper takes the pair's whole push: twice its share (P_f equal in the open)
-    assert yields[1] == pytest.approx(2.0 * shared[1], rel=1e-9)
-    # offline (no keep_arrived) an arrived aircraft is frozen and the rule has nothing to do
-    assert np.array_equal(
-        keeper_and_arriving(False), keeper_and_arriving(False, sep_keeper_yields=False)
-    )
-
-
-# S6 with the wire's noise, a tick of age and stalls (offline seed 26, t = 9.0 s): uav1, uav2
-# and uav5 keeping station, uav3 arriving with uav1 looping between it and its slot
-S6_STRAGGLER = (
-    [[13.2272, 16.3937], [13.5237, 13.3182], [13.9362, 16.2504], [11.721, 12.5431],
-     [15.4306, 15.0823]],
-    [1.3958, 1.7836, 1.3207, 1.2762, -1.143],
-    [2.1395, 2.4365, 2.0878, 2.974, 1.5125],
-    [True, True, False, False, True],
-)  # fmt: skip
-
-
-def straggler_arrival(yields: bool) -> tuple[float, float]:
-    """Closed loop of the S6 law (station keeping, as in the service) from S6_STRAGGLER on
-    vehicle_sim's plant for 8 s: uav3's arrival time (inf: none) and the least separation."""
-    from vehicle_sim.world import PlantState, fw_steps
-
-    mission = Path(__file__).resolve().parents[2] / "missions" / "paper-fig13-multi-obstacle.yaml"
-    sc = load_mission(mission).to_scenario(navigation=NavMode.STATIC)
-    sc = replace(sc, params=replace(sc.params, sep_keeper_yields=yields))
-    air = airframe_limits(sc)
-    lw = make_law(sc, air, keep_arrived=True)
-    dt = sc.physics_dt_s
-    steps = round(1.0 / (sc.control_rate_hz * dt))
-    q, psi, v, arrived = (np.array(a) for a in S6_STRAGGLER)
-    plant = PlantState.initial(q, psi, v, t=0.0)
-    state = lw.initial_state(q, 0.0)
-    state = replace(state, arrived=arrived, arrival_t=np.where(arrived, 0.0, np.nan))
-    s_min = math.inf
-    for _ in range(8 * round(sc.control_rate_hz)):
-        state, out = lw.tick(state, plant.q, plant.psi, plant.v, sc.obstacles, plant.t)
-        sp = out.setpoint
-        plant = fw_steps(plant, sp.heading_rad, sp.speed_m_s, np.zeros(5), air, dt, steps, None)
-        d = plant.q[:, None] - plant.q[None]
-        s_min = min(s_min, float(np.min(np.hypot(d[..., 0], d[..., 1]) + 9.0 * np.eye(5))))
-    t3 = float(state.arrival_t[2])
-    return (t3 if np.isfinite(t3) else math.inf), s_min
-
-
-def test_a_straggler_gets_through_the_keepers_to_its_slot() -> None:
-    t_yield, s_yield = straggler_arrival(True)
-    t_shared, _ = straggler_arrival(False)
-    assert t_yield <= 2.5  # [1.55 s]
-    assert t_shared >= 5.0  # held off by uav1's loop, pair after pair [6.7 s]
-    assert s_yield >= 0.5  # and the keepers' giving way costs no separation [0.61 m]
+    assert keepers_s_min(monkeypatch, False) < 0.2  # d_coll: the recorded contact [0.145]
 
 
 # ---- loiter entries at the hand-back ------------------------------------------------------
