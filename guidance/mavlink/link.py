@@ -526,8 +526,10 @@ class MavlinkLink:
         *,
         timeout_s: float = 1.0,
         retries: int = 3,
+        first_timeout_s: float | None = None,
     ) -> int:
-        """COMMAND_INT (p1..p4, x: int, y: int, z), awaiting COMMAND_ACK; resent unchanged."""
+        """COMMAND_INT (p1..p4, x: int, y: int, z), awaiting COMMAND_ACK; resent unchanged
+        (first_timeout_s as for command_long)."""
         if len(params) > 7:
             raise ValueError(f"command_int takes at most 7 params, got {len(params)}")
         full = [*params, *([0] * (7 - len(params)))]
@@ -543,7 +545,9 @@ class MavlinkLink:
                 target_system, target_component, frame, command, 0, 0, p1, p2, p3, p4, x, y, z
             )
 
-        return await self._command(target_system, command, build, timeout_s, retries)
+        return await self._command(
+            target_system, command, build, timeout_s, retries, first_timeout_s
+        )
 
     async def _command(
         self,

@@ -70,6 +70,7 @@ class LinkLike(Protocol):
         *,
         timeout_s: float,
         retries: int,
+        first_timeout_s: float | None = None,
     ) -> int: ...
 
 
@@ -549,7 +550,7 @@ class VehicleProxy:
             first_timeout_s=first_timeout_s,
         )
 
-    async def command_int(self, spec: IntCommandSpec) -> int:
+    async def command_int(self, spec: IntCommandSpec, first_timeout_s: float | None = None) -> int:
         """Send an acknowledged COMMAND_INT (positions to 1e-7 deg)."""
         p1, p2, p3, p4 = spec.params
         return await self.link.command_int(
@@ -560,6 +561,7 @@ class VehicleProxy:
             (p1, p2, p3, p4, spec.x, spec.y, spec.z),
             timeout_s=self.command_timeout_s,
             retries=self.command_retries,
+            first_timeout_s=first_timeout_s,
         )
 
     async def get_param(self, name: bytes) -> float:
@@ -604,7 +606,9 @@ class VehicleProxy:
         of the lossy-links flight once went unconfirmed after 6 attempts); ArduPlane stays
         in GUIDED, so there only the ACK can."""
         adapter = self._require_adapter()
-        send = self.command_int(reposition_command(lat_deg, lon_deg, alt_amsl_m))
+        send = self.command_int(
+            reposition_command(lat_deg, lon_deg, alt_amsl_m), self._hand_back_first_timeout()
+        )
         if not adapter.reposition_is_loiter_mode:
             await send
             return
@@ -675,11 +679,27 @@ class VehicleProxy:
             self._require_adapter().guided_mode(), self.GUIDED_FIRST_RESEND * self.command_timeout_s
         )
 
+    # The final action (loiter, loiter at a point, return) is first resent after this
+    # fraction of the command timeout too. While it is lost a PX4 aircraft flies on to its
+    # last offboard setpoint, straight ahead, as the others turn onto their loiter circles
+    # (the lossy-links flight: uav1's DO_REPOSITION was lost, and 0.57 s after the others
+    # had switched it flew into uav3 entering its circle; PX4's offboard-loss failsafe
+    # took it 0.36 s after that, before the resend a full timeout on). A second loiter
+    # command to the same point changes nothing.
+    HAND_BACK_FIRST_RESEND = 0.3
+
+    def _hand_back_first_timeout(self) -> float:
+        return self.HAND_BACK_FIRST_RESEND * self.command_timeout_s
+
     async def loiter(self) -> None:
-        await self.switch_mode(self._require_adapter().loiter_mode())
+        await self.switch_mode(
+            self._require_adapter().loiter_mode(), self._hand_back_first_timeout()
+        )
 
     async def return_home(self) -> None:
-        await self.switch_mode(self._require_adapter().return_mode())
+        await self.switch_mode(
+            self._require_adapter().return_mode(), self._hand_back_first_timeout()
+        )
 
     def setpoint_messages(
         self,

@@ -272,6 +272,25 @@ async def test_command_int_fields(make_peer: Any) -> None:
     await link.close()
 
 
+async def test_command_int_first_resend_after_the_short_wait(make_peer: Any) -> None:
+    link, p = await heard_peer(make_peer)
+    p.policy = lambda m, i: None  # never answers
+    reposition = mav2.MAV_CMD_DO_REPOSITION
+    params = (-1.0, 1.0, 0.0, 0.0, 473977420, 85455940, 538.0)
+    t0 = time.monotonic()
+    with pytest.raises(CommandTimeout):
+        await link.command_int(
+            1, 1, mav2.MAV_FRAME_GLOBAL, reposition, params, timeout_s=0.3, retries=2,
+            first_timeout_s=0.05,
+        )  # fmt: skip
+    elapsed = time.monotonic() - t0
+    assert p.copies[reposition] == 3
+    assert 0.05 + 2 * 0.3 <= elapsed < 3 * 0.3  # the first wait short, the others full
+    with pytest.raises(ValueError, match="first_timeout_s"):
+        await link.command_int(1, 1, 0, reposition, params, timeout_s=0.3, first_timeout_s=0.5)
+    await link.close()
+
+
 async def test_concurrent_commands_to_two_systems(make_peer: Any) -> None:
     link = await udpin_link(heartbeat_hz=0)
     peers = [make_peer(i) for i in (1, 2, 3)]

@@ -278,9 +278,11 @@ class AckLink(Registry):
         super().__init__()
         self.answer: asyncio.Future[int] | None = None
         self.commands: list[int] = []
+        self.first_waits: list[float | None] = []  # each command's first_timeout_s
 
     async def command_long(self, system_id: int, comp: int, command: int, *a: Any, **k: Any) -> int:
         self.commands.append(command)
+        self.first_waits.append(k.get("first_timeout_s"))
         assert self.answer is not None
         try:
             async with asyncio.timeout(k["timeout_s"] * (1 + k["retries"])):
@@ -360,3 +362,21 @@ async def test_px4_reposition_confirmed_by_auto_loiter_ardupilot_only_by_its_ack
     link.handlers[1](heartbeat(mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 15))
     with pytest.raises(CommandTimeout):
         await task
+
+
+async def test_final_actions_and_the_guided_switch_are_first_resent_early() -> None:
+    # a lost final action leaves a PX4 aircraft flying on to its last setpoint while the
+    # others turn onto their circles: it is resent after 0.3 of the timeout, as the switch
+    # into the guided interface is; an arming command waits the full timeout
+    link, v = ack_proxy()
+    link.answer.set_result(mavlink.MAV_RESULT_ACCEPTED)  # type: ignore[union-attr]
+    await v.loiter_at(47.0, 8.0, 500.0)
+    await v.loiter()
+    await v.return_home()
+    await v.set_guided()
+    await v.arm()
+    assert link.commands == [
+        mavlink.MAV_CMD_DO_REPOSITION, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_CMD_DO_SET_MODE,
+        mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+    ]  # fmt: skip
+    assert link.first_waits == [pytest.approx(0.03)] * 4 + [None]
