@@ -10,6 +10,7 @@ truth log.
 from __future__ import annotations
 
 import json
+import random
 import socket
 import subprocess
 import sys
@@ -27,15 +28,33 @@ ROOT = Path(__file__).resolve().parents[2]
 SPEED = "5"
 
 
-def free_udp_ports(n: int) -> list[int]:
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
+def ephemeral_low() -> int:
+    """The lowest port the OS hands out for a bind to port 0 (Linux's default 32768)."""
     try:
-        for s in socks:
-            s.bind(("127.0.0.1", 0))
-        return [s.getsockname()[1] for s in socks]
-    finally:
-        for s in socks:
-            s.close()
+        return int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
+
+
+def free_udp_ports(n: int) -> list[int]:
+    """n UDP ports free now, below the OS's ephemeral range. A port taken from that range
+    and let go is the OS's to hand out again to any bind to port 0 (the simulator's own
+    sending sockets among them): in one full run the service found its port taken
+    (`cannot open: Address already in use`)."""
+    rng = random.Random()
+    low = ephemeral_low()
+    out: list[int] = []
+    while len(out) < n:
+        port = rng.randrange(max(1024, low - 12000), low)
+        if port in out:
+            continue
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue  # in use: another
+        out.append(port)
+    return out
 
 
 def stop(proc: subprocess.Popen[str]) -> tuple[str, str]:
