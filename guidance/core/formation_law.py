@@ -1220,21 +1220,20 @@ class GuidanceLaw:
         circle of keep_orbit_r_m through the target, left at orbit_t0 on heading orbit_dir
         and flown at keep_orbit_v_m_s; it never stops.
         """
+        # plain floats (2 components): the same IEEE operations as the array expressions
         target = state.gamma_target
+        tx, ty = target.tolist()
         if t >= state.orbit_t0:  # (NaN: not begun; before it began, as it was then)
             prm = self.params
             r, speed = prm.keep_orbit_r_m, prm.keep_orbit_v_m_s
             th0 = state.orbit_dir + 0.5 * math.pi  # the target seen from the circle's centre
             th = th0 - speed / r * (t - state.orbit_t0)
-            tx, ty = target.tolist()
             return (
                 np.array((tx + r * (math.cos(th) - math.cos(th0)),
                           ty + r * (math.sin(th) - math.sin(th0)))),
                 np.array((speed * math.sin(th), -speed * math.cos(th))),
                 False,
             )  # fmt: skip
-        # plain floats (2 components): the same IEEE operations as the array expressions
-        tx, ty = target.tolist()
         ax, ay = state.gamma_anchor.tolist()
         dx, dy = tx - ax, ty - ay
         dist = math.hypot(dx, dy)

@@ -607,7 +607,7 @@ class VehicleProxy:
         in GUIDED, so there only the ACK can."""
         adapter = self._require_adapter()
         send = self.command_int(
-            reposition_command(lat_deg, lon_deg, alt_amsl_m), self._hand_back_first_timeout()
+            reposition_command(lat_deg, lon_deg, alt_amsl_m), self._first_resend_s()
         )
         if not adapter.reposition_is_loiter_mode:
             await send
@@ -666,40 +666,30 @@ class VehicleProxy:
             return
         ack.result()  # accepted, or the refusal / timeout it raised
 
-    # The switch into the guided interface is first resent after this fraction of the
-    # command timeout (0.3 s of a 1 s timeout; the bundled simulator's lossy links have round
-    # trips of 0.1-0.14 s): a PX4 aircraft whose OFFBOARD command was lost stays held, or
-    # flies outside the law, until the resend, and the rear aircraft of the lossy-links
-    # flight, in 1 s late, caught up at 4 m/s and passed o1 at 0.14-0.23 m (margin 0.25 m)
-    # in 4 of 78 runs. A second DO_SET_MODE to the same mode changes nothing.
-    GUIDED_FIRST_RESEND = 0.3
+    # The mode switches that decide who flies the aircraft (into the guided interface, and
+    # the final action: loiter, loiter at a point, return) are first resent after this
+    # fraction of the command timeout (0.3 s of a 1 s timeout; the bundled simulator's lossy
+    # links have round trips of 0.1-0.14 s). Every lost second costs there: a PX4 aircraft
+    # whose OFFBOARD command was lost stays held, or flies outside the law, until the resend
+    # (the rear aircraft of the lossy-links flight, in 1 s late, caught up at 4 m/s and passed
+    # o1 at 0.14-0.23 m, margin 0.25 m, in 4 of 78 runs); one whose final action was lost
+    # flies on to its last offboard setpoint as the others turn onto their loiter circles
+    # (uav1's DO_REPOSITION lost: 0.57 s after the others had switched it flew into uav3
+    # entering its circle, and PX4's offboard-loss failsafe took it 0.36 s after that, before
+    # the resend a full timeout on). A second command to the same mode or point changes nothing.
+    FIRST_RESEND = 0.3
+
+    def _first_resend_s(self) -> float:
+        return self.FIRST_RESEND * self.command_timeout_s
 
     async def set_guided(self) -> None:
-        await self.switch_mode(
-            self._require_adapter().guided_mode(), self.GUIDED_FIRST_RESEND * self.command_timeout_s
-        )
-
-    # The final action (loiter, loiter at a point, return) is first resent after this
-    # fraction of the command timeout too. While it is lost a PX4 aircraft flies on to its
-    # last offboard setpoint, straight ahead, as the others turn onto their loiter circles
-    # (the lossy-links flight: uav1's DO_REPOSITION was lost, and 0.57 s after the others
-    # had switched it flew into uav3 entering its circle; PX4's offboard-loss failsafe
-    # took it 0.36 s after that, before the resend a full timeout on). A second loiter
-    # command to the same point changes nothing.
-    HAND_BACK_FIRST_RESEND = 0.3
-
-    def _hand_back_first_timeout(self) -> float:
-        return self.HAND_BACK_FIRST_RESEND * self.command_timeout_s
+        await self.switch_mode(self._require_adapter().guided_mode(), self._first_resend_s())
 
     async def loiter(self) -> None:
-        await self.switch_mode(
-            self._require_adapter().loiter_mode(), self._hand_back_first_timeout()
-        )
+        await self.switch_mode(self._require_adapter().loiter_mode(), self._first_resend_s())
 
     async def return_home(self) -> None:
-        await self.switch_mode(
-            self._require_adapter().return_mode(), self._hand_back_first_timeout()
-        )
+        await self.switch_mode(self._require_adapter().return_mode(), self._first_resend_s())
 
     def setpoint_messages(
         self,
