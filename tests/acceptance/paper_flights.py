@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -98,6 +100,24 @@ NOISE_SETTINGS: dict[str, dict[str, Any]] = {
         "stall_max_s": 0.075,
         "station_keep": True,
     },
+    # the wire with station keeping at the slots (the service's default at the target): the
+    # closest offline analogue of a MAVLink flight on a quiet host (bench only)
+    "wirek": {
+        "position_noise_m": 0.02,
+        "heading_noise_rad": math.radians(1.0),
+        "station_keep": True,
+    },
+    # the harshest: a tick of age, stalls up to 0.2 s and station keeping. Far harsher than
+    # the wire (S6: about 18 % of seeds miss, against 1 %), it shows a change to the law's
+    # contacts in 2000 seeds where the wire's 3 or so in 2000 cannot (bench only)
+    "kaged": {
+        "position_noise_m": 0.02,
+        "heading_noise_rad": math.radians(1.0),
+        "obs_delay_ticks": 1,
+        "stall_rate_hz": 0.5,
+        "stall_max_s": 0.2,
+        "station_keep": True,
+    },
 }
 
 # (case, mission, plant, navigation) of every ltm-apf line of spec section 6
@@ -116,10 +136,27 @@ LTM_CASES: tuple[tuple[str, str, Plant, NavMode], ...] = (
 )
 
 
-def fly_noisy(mission: str, plant: Plant, navigation: NavMode, seed: int, **noise: Any) -> Run:
-    """An ltm-apf flight of a shipped mission with a degraded observation (simulate's model)."""
+def fly_noisy(
+    mission: str,
+    plant: Plant,
+    navigation: NavMode,
+    seed: int,
+    *,
+    law: Mapping[str, Any] | None = None,
+    **noise: Any,
+) -> Run:
+    """An ltm-apf flight of a shipped mission with a degraded observation (simulate's model).
+
+    `law` overrides fields of the mission's LawParams (an A/B of a tuning knob, as
+    bench/bench_robustness.py's --params); `extra` entries are merged into the mission's.
+    """
     m = load_mission(MISSIONS / mission)
     sc = m.to_scenario(method=Method.LTM_APF, plant=plant, navigation=navigation)
+    if law:
+        fields = dict(law)
+        if "extra" in fields:
+            fields["extra"] = {**sc.params.extra, **fields["extra"]}
+        sc = dataclasses.replace(sc, params=dataclasses.replace(sc.params, **fields))
     traj = simulate(sc, seed=seed, **noise)
     return Run(sc, traj, compute_metrics(sc, traj, obstacle_ids=m.obstacle_ids()))
 
