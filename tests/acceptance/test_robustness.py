@@ -70,6 +70,21 @@ def test_noise_changes_what_the_law_sees_and_the_seed_fixes_it() -> None:
     )
 
 
+def test_law_overrides_reach_the_flight_and_extra_is_merged() -> None:
+    # fly_noisy(law=...), bench_robustness's --params: a field of LawParams is replaced, an
+    # `extra` entry is added to the mission's own, and the flight is flown with them
+    _, mission, plant, nav = LTM_CASES[2]  # S1
+    base = fly_noisy(mission, plant, nav, 0)
+    soft = fly_noisy(mission, plant, nav, 0, law={"sep_gain": 0.5, "extra": {"probe": 1.0}})
+    assert soft.scenario.params.sep_gain == 0.5
+    assert base.scenario.params.sep_gain != 0.5
+    assert soft.scenario.params.extra == {**base.scenario.params.extra, "probe": 1.0}
+    shape = base.trajectory.q.shape == soft.trajectory.q.shape
+    assert not shape or abs(base.trajectory.q - soft.trajectory.q).max() > 1e-6
+    with pytest.raises(TypeError, match="no_such_field"):
+        fly_noisy(mission, plant, nav, 0, law={"no_such_field": 1.0})
+
+
 def test_station_keeping_flies_arrived_aircraft_on_until_all_are_in() -> None:
     # simulate(station_keep=True), the service's default at the target: an arrived aircraft
     # flies on under the law; by default (D22) it is frozen where it arrived
