@@ -39,9 +39,11 @@ RESULTS = ROOT / "bench" / "RESULTS.md"
 sys.path.insert(0, str(ROOT / "tests" / "acceptance"))
 
 from paper_flights import (  # noqa: E402
+    FAILURE_KINDS,
     LTM_CASES,
     NOISE_SETTINGS,
     acceptance_failures,
+    failure_kind,
     fly_noisy,
 )
 
@@ -50,18 +52,6 @@ from guidance.core.params import LawParams  # noqa: E402
 # the settings a plain run flies (wirek and kaged are there to be asked for by name: S6 in
 # them takes 2000 seeds to say something, see the module doc)
 DEFAULT_SETTINGS = [s for s in NOISE_SETTINGS if s not in ("wirek", "kaged")]
-KINDS = ("contact", "clearance", "late", "other")
-
-
-def failure_kind(reason: str) -> str:
-    """The kind of one acceptance_failures line: contact, clearance, late or other."""
-    if reason.startswith(("collisions", "s_min")):
-        return "contact"
-    if reason.startswith("c_min"):
-        return "clearance"
-    if reason.startswith(("arrivals after", "leader arrival", "not all arrived")):
-        return "late"
-    return "other"
 
 
 def _split(kinds: dict[str, int]) -> str:
@@ -114,7 +104,7 @@ def main() -> int:
     by_cell = {(j[0], j[4], j[5]): r for j, r in zip(jobs, results, strict=True)}
     rows = []
     total = {s: 0 for s in args.settings}
-    kinds_total = dict.fromkeys(KINDS, 0)
+    kinds_total = dict.fromkeys(FAILURE_KINDS, 0)
     for case, *_ in cases:
         cells = []
         for setting in args.settings:
@@ -123,7 +113,7 @@ def main() -> int:
                 for seed in seeds
                 if by_cell[case, setting, seed]
             ]
-            kinds = dict.fromkeys(KINDS, 0)
+            kinds = dict.fromkeys(FAILURE_KINDS, 0)
             for seed in seeds:  # a run counts once per kind it missed by
                 for k in {failure_kind(r) for r in by_cell[case, setting, seed]}:
                     kinds[k] += 1
@@ -131,8 +121,8 @@ def main() -> int:
             ok = len(seeds) - len(why)
             total[setting] += ok
             cells.append((ok, why, kinds))
-            split = ", ".join(f"{k} {v}" for k, v in kinds.items() if v)
-            print(f"{case:7s} {setting:7s} {ok}/{len(seeds)} {split}", *why[:3], sep="\n    ")
+            head_line = f"{case:7s} {setting:7s} {ok}/{len(seeds)}{_split(kinds)}"
+            print(head_line, *why[:3], sep="\n    ")
         rows.append((case, cells))
     wall = time.perf_counter() - t0
     n_all = len(cases) * len(seeds)

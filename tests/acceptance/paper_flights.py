@@ -181,6 +181,20 @@ def _segments_cross(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> bool:
     return bool(np.any((d1 * d2 < 0) & (d3 * d4 < 0)))
 
 
+FAILURE_KINDS = ("contact", "clearance", "late", "other")
+
+
+def failure_kind(reason: str) -> str:
+    """The kind of one `acceptance_failures` line (FAILURE_KINDS), read from how it begins."""
+    if reason.startswith(("collisions", "s_min")):
+        return "contact"
+    if reason.startswith("c_min"):
+        return "clearance"
+    if reason.startswith(("arrivals after", "leader arrival", "not all arrived")):
+        return "late"
+    return "other"
+
+
 def acceptance_failures(case: str, run: Run) -> list[str]:
     """Every ltm-apf criterion of spec section 6 for `case` (LTM_CASES) that `run` misses.
 
