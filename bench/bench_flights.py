@@ -9,7 +9,12 @@ held); `takeoff-px4` / `takeoff-ardupilot` the formation mission from the ground
 rate that one run cannot, and how each failure failed.
 
     .venv/bin/python bench/bench_flights.py [--runs 10] [--cases S6-px4 lossy takeoff-px4]
-        [--no-write]
+        [--keep DIR] [--no-write]
+
+--keep DIR records every run (the service's --out files: a .tlog per aircraft, metrics.json,
+trajectories.csv, the plots; and the simulator's ground truth, truth.jsonl, which goes on
+after the hand-back) and keeps those of the failing runs in DIR/CASE-runK: a failure seen
+once in a hundred flights can then be read, not only counted.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import argparse
 import asyncio
 import datetime as dt
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -37,12 +43,22 @@ FLAVOURS = ("px4", "ardupilot")
 DEFAULT = ["S1-px4", "S4-px4", "S4-ardupilot", "S6-px4", "lossy", "takeoff-px4"]
 
 
-async def fly_lossy() -> dict[str, str]:
+def _recording(rec: Path | None) -> dict[str, Any]:
+    """fly_sim's options that record a run into rec (None: no record)."""
+    if rec is None:
+        return {}
+    rec.mkdir(parents=True, exist_ok=True)
+    return {"out_dir": rec, "sim_kwargs": {"truth_log": rec / "truth.jsonl"}}
+
+
+async def fly_lossy(rec: Path | None = None) -> dict[str, str]:
     async def during(service: Any, sim: Any) -> None:
         for a in sim.ids:
             sim.inject_fault(a, **LOSSY_LINK)
 
-    f = await fly_sim("paper-fig8-obstacles.yaml", "px4", during=during, command_retries=5)
+    f = await fly_sim(
+        "paper-fig8-obstacles.yaml", "px4", during=during, command_retries=5, **_recording(rec)
+    )
     m, prm = f.metrics, f.config.scenario.params
     out: dict[str, str] = {}
     if f.result.reason != "arrived":
@@ -61,8 +77,8 @@ async def fly_lossy() -> dict[str, str]:
     return out
 
 
-async def fly_takeoff(flavour: str, path: Path) -> dict[str, str]:
-    f = await fly_sim(path, flavour)
+async def fly_takeoff(flavour: str, path: Path, rec: Path | None = None) -> dict[str, str]:
+    f = await fly_sim(path, flavour, **_recording(rec))
     out: dict[str, str] = {}
     if f.result.reason != "arrived":
         out["reason"] = f.result.reason
@@ -71,25 +87,37 @@ async def fly_takeoff(flavour: str, path: Path) -> dict[str, str]:
     return out
 
 
-async def run(case: str, runs: int, workdir: Path) -> tuple[int, list[str]]:
+async def run(
+    case: str, runs: int, workdir: Path, keep: Path | None = None
+) -> tuple[int, list[str]]:
     passed, why = 0, []
     takeoff = workdir / "takeoff.yaml"
     if case.startswith("takeoff-"):
         write_takeoff_mission(MISSIONS, takeoff)  # the mission of test_flight_takeoff
     for k in range(runs):
+        rec = None if keep is None else workdir / f"{case}-run{k}"
         if case == "lossy":
-            misses = await fly_lossy()
+            misses = await fly_lossy(rec)
         elif case.startswith("takeoff-"):
-            misses = await fly_takeoff(case.split("-", 1)[1], takeoff)
+            misses = await fly_takeoff(case.split("-", 1)[1], takeoff, rec)
         else:
             sid, flavour = case.split("-", 1)
-            flight = await fly_sim(CASES[sid][0], flavour)
+            flight = await fly_sim(CASES[sid][0], flavour, **_recording(rec))
             misses = acceptance_misses(sid, flight)
+        kept = ""
+        if rec is not None and keep is not None:
+            if misses:
+                dest = keep / rec.name
+                shutil.rmtree(dest, ignore_errors=True)
+                shutil.move(rec, dest)
+                kept = f" (kept in {dest})"
+            else:
+                shutil.rmtree(rec)
         if misses:
             why.append(f"run {k}: " + "; ".join(f"{a} {b}" for a, b in misses.items()))
         else:
             passed += 1
-        print(f"{case:18s} run {k:3d} {'ok' if not misses else 'FAIL ' + str(misses)}")
+        print(f"{case:18s} run {k:3d} {'ok' if not misses else 'FAIL ' + str(misses)}{kept}")
     return passed, why
 
 
@@ -97,6 +125,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--cases", nargs="+", default=DEFAULT)
+    ap.add_argument("--keep", type=Path, default=None, metavar="DIR", help="keep failing runs")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
     known = [f"{s}-{f}" for s in CASES for f in FLAVOURS] + ["lossy"]
@@ -104,11 +133,13 @@ def main() -> int:
     bad = [c for c in args.cases if c not in known]
     if bad:
         ap.error(f"unknown case(s) {bad}; known: {known}")
+    if args.keep is not None:
+        args.keep.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for case in args.cases:
-            passed, why = asyncio.run(run(case, args.runs, Path(tmp)))
+            passed, why = asyncio.run(run(case, args.runs, Path(tmp), args.keep))
             rows.append((case, passed, why))
     wall = time.perf_counter() - t0
     load = os.getloadavg()[0]
