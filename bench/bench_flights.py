@@ -11,10 +11,10 @@ rate that one run cannot, and how each failure failed.
     .venv/bin/python bench/bench_flights.py [--runs 10] [--cases S6-px4 lossy takeoff-px4]
         [--keep DIR] [--no-write]
 
---keep DIR records every run (the service's --out files: a .tlog per aircraft, metrics.json,
-trajectories.csv, the plots; and the simulator's ground truth, truth.jsonl, which goes on
-after the hand-back) and keeps those of the failing runs in DIR/CASE-runK: a failure seen
-once in a hundred flights can then be read, not only counted.
+--keep DIR records every run (the service's --out files, a .tlog per aircraft and
+trajectories.csv; the run's metrics.json; the simulator's ground truth, truth.jsonl, which
+goes on after the hand-back) and keeps those of the failing runs in DIR/CASE-runK: a failure
+seen once in a hundred flights can then be read, not only counted.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import datetime as dt
+import json
 import os
 import shutil
 import sys
@@ -51,6 +52,12 @@ def _recording(rec: Path | None) -> dict[str, Any]:
     return {"out_dir": rec, "sim_kwargs": {"truth_log": rec / "truth.jsonl"}}
 
 
+def _save_metrics(rec: Path | None, f: Any) -> None:
+    """The run's metrics (as `guidance fly` writes them) into its record."""
+    if rec is not None and f.metrics is not None:
+        (rec / "metrics.json").write_text(json.dumps(f.metrics, indent=2, default=str))
+
+
 async def fly_lossy(rec: Path | None = None) -> dict[str, str]:
     async def during(service: Any, sim: Any) -> None:
         for a in sim.ids:
@@ -59,6 +66,7 @@ async def fly_lossy(rec: Path | None = None) -> dict[str, str]:
     f = await fly_sim(
         "paper-fig8-obstacles.yaml", "px4", during=during, command_retries=5, **_recording(rec)
     )
+    _save_metrics(rec, f)
     m, prm = f.metrics, f.config.scenario.params
     out: dict[str, str] = {}
     if f.result.reason != "arrived":
@@ -79,6 +87,7 @@ async def fly_lossy(rec: Path | None = None) -> dict[str, str]:
 
 async def fly_takeoff(flavour: str, path: Path, rec: Path | None = None) -> dict[str, str]:
     f = await fly_sim(path, flavour, **_recording(rec))
+    _save_metrics(rec, f)
     out: dict[str, str] = {}
     if f.result.reason != "arrived":
         out["reason"] = f.result.reason
@@ -103,6 +112,7 @@ async def run(
         else:
             sid, flavour = case.split("-", 1)
             flight = await fly_sim(CASES[sid][0], flavour, **_recording(rec))
+            _save_metrics(rec, flight)
             misses = acceptance_misses(sid, flight)
         kept = ""
         if rec is not None and keep is not None:

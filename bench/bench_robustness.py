@@ -9,7 +9,9 @@ the wire plus a one-control-tick observation delay; `stalls` = the wire plus hos
 with a 25 ms wall-time cap at 3x; its cap is now 30 ms of flight); `kept` = slipped with
 station keeping at the slots. Asked for by name only: `wirek` = the wire with station
 keeping, `kaged` = a tick of age, stalls up to 0.2 s and station keeping (the harshest;
-S6's rare contacts need about 2000 seeds of it to show a change, with --jobs 2 about 2 min).
+S6's rare contacts need about 2000 seeds of it to show a change, with --jobs 2 about 2 min),
+`lossy` = the wire, a tick of age and a tenth of the setpoints lost, with station keeping
+(the losses of the lossy-links flight, not its latency).
 Each run is judged by the full acceptance of its case (acceptance_failures); the table
 gives the pass count per case and setting and the first failure reasons.
 
@@ -51,7 +53,7 @@ from guidance.core.params import LawParams  # noqa: E402
 
 # the settings a plain run flies (wirek and kaged are there to be asked for by name: S6 in
 # them takes 2000 seeds to say something, see the module doc)
-DEFAULT_SETTINGS = [s for s in NOISE_SETTINGS if s not in ("wirek", "kaged")]
+DEFAULT_SETTINGS = [s for s in NOISE_SETTINGS if s not in ("wirek", "kaged", "lossy")]
 
 
 def _split(kinds: dict[str, int]) -> str:

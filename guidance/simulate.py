@@ -12,9 +12,10 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from numpy.typing import NDArray
 
 from guidance.core.formation_law import GuidanceLaw
-from guidance.core.kinematics import predict_on_arc
+from guidance.core.kinematics import Setpoint, predict_on_arc
 from guidance.core.params import Plant
 from guidance.core.scenario import Scenario
 from guidance.trajectory import FlightEvent, Trajectory
@@ -91,6 +92,53 @@ class _ContactGate:
         return bool((sx * sx + sy * sy < self.s2_max).any())
 
 
+FloatArray = NDArray[np.float64]
+
+
+class Uplink:
+    """The setpoints on their way to the aircraft (simulate's cmd_delay_ticks and cmd_loss).
+
+    `send(k, setpoint, u)` hands over tick k's setpoint; `flown(k)` is what each aircraft
+    flies at tick k: the setpoint of tick k - delay_ticks, or, where that one was lost (each
+    aircraft's independently, with probability `loss`), the last one it received. The first
+    setpoint sent is flown at once (before it the aircraft flies its own start).
+    """
+
+    def __init__(
+        self, n: int, delay_ticks: int, loss: float, rng: np.random.Generator | None
+    ) -> None:
+        if loss > 0.0 and rng is None:
+            raise ValueError("Uplink: a loss needs a random generator")
+        self._n, self._delay, self._loss, self._rng = n, delay_ticks, loss, rng
+        self._queue: list[tuple[int, Setpoint, FloatArray]] = []
+        self._flown: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None
+
+    def send(self, k: int, setpoint: Setpoint, u: FloatArray) -> None:
+        if self._flown is None:
+            self._flown = (setpoint.heading_rad, setpoint.speed_m_s, setpoint.altitude_m, u)
+            return
+        self._queue.append((k, setpoint, u))
+
+    def flown(self, k: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """(heading, speed, altitude, u) per aircraft at tick k (after the first send)."""
+        if self._flown is None:
+            raise RuntimeError("Uplink.flown before the first send")
+        while self._queue and self._queue[0][0] <= k - self._delay:
+            _, sp, u = self._queue.pop(0)
+            if self._rng is None or self._loss == 0.0:
+                self._flown = (sp.heading_rad, sp.speed_m_s, sp.altitude_m, u)
+                continue
+            got = self._rng.random(self._n) >= self._loss
+            h, v, a, uu = self._flown
+            self._flown = (
+                np.where(got, sp.heading_rad, h),
+                np.where(got, sp.speed_m_s, v),
+                np.where(got, sp.altitude_m, a),
+                np.where(got[:, None], u, uu),
+            )
+        return self._flown
+
+
 def simulate(
     scenario: Scenario,
     *,
@@ -101,6 +149,8 @@ def simulate(
     stall_rate_hz: float = 0.0,
     stall_max_s: float = 0.0,
     station_keep: bool = False,
+    cmd_loss: float = 0.0,
+    cmd_delay_ticks: int = 0,
     progress: Callable[[float], None] | None = None,
 ) -> Trajectory:
     """Fly `scenario` in fast time, optionally with what the law sees degraded as on the wire.
@@ -120,7 +170,11 @@ def simulate(
     and every aircraft flies its last setpoint (an autopilot holds the last one it was sent).
     station_keep flies an arrived aircraft on under the law until every aircraft has arrived
     (the service's default at the target, GuidanceLaw keep_arrived) instead of freezing it
-    where it arrived (D22).
+    where it arrived (D22). cmd_loss is the chance that one aircraft's setpoint of one tick is
+    lost on its way (a lossy link): that aircraft flies on the last setpoint it received, as
+    an autopilot holds it. cmd_delay_ticks delivers each setpoint that many control ticks
+    after the law made it (the link's latency toward the aircraft, which the service's
+    prediction of a sample's age does not cover).
     The truth is what the trajectory records and the contacts are judged on. With every option
     0 the run is the plain one bit for bit; the same options and seed give the same run.
     """
@@ -134,9 +188,15 @@ def simulate(
         raise ValueError(f"stall_rate_hz must be >= 0, got {stall_rate_hz!r}")
     if not (np.isfinite(stall_max_s) and stall_max_s >= 0.0):
         raise ValueError(f"stall_max_s must be >= 0, got {stall_max_s!r}")
+    if not (np.isfinite(cmd_loss) and 0.0 <= cmd_loss < 1.0):
+        raise ValueError(f"cmd_loss must be in [0, 1), got {cmd_loss!r}")
+    if not (isinstance(cmd_delay_ticks, int) and cmd_delay_ticks >= 0):
+        raise ValueError(f"cmd_delay_ticks must be an int >= 0, got {cmd_delay_ticks!r}")
     rng = np.random.default_rng(seed)
-    # the stalls have their own stream, so adding them leaves the noise draws as they were
+    # the stalls and the losses have their own streams, so adding them leaves the noise
+    # draws as they were
     stall_rng = np.random.default_rng([seed, 1]) if stall_rate_hz > 0.0 else None
+    loss_rng = np.random.default_rng([seed, 2]) if cmd_loss > 0.0 else None
     af = airframe_limits(scenario)
     law = make_law(scenario, af, keep_arrived=station_keep)
     n = len(scenario.ids)
@@ -167,6 +227,8 @@ def simulate(
     past: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     held_until = -1  # the last tick of the current host stall
     out = None
+    # the setpoints each aircraft flies: out's, or late and some lost (cmd_delay_ticks, cmd_loss)
+    uplink = Uplink(n, cmd_delay_ticks, cmd_loss, loss_rng)
     k = 0
     for k in range(ticks):
         t = k * control_dt
@@ -198,6 +260,9 @@ def simulate(
             law_state, out = law.tick(law_state, seen, seen_psi, seen_v, scenario.obstacles, t)
             for ev in out.events:
                 events.append(FlightEvent(t, ev.aircraft, ev.kind, ev.detail))
+            uplink.send(k, out.setpoint, out.u)
+        # (what is on its way arrives in a host stall too: only the law stopped)
+        sp_h, sp_v, sp_a, sp_u = uplink.flown(k)
         assert out is not None
         flying = ~out.arrived
         if not np.any(flying) or k == ticks - 1:
@@ -222,9 +287,9 @@ def simulate(
             # no contact can begin: the whole period in one call (bit-identical to the steps)
             plant = fw_steps(
                 plant,
-                out.setpoint.heading_rad,
-                out.setpoint.speed_m_s,
-                out.setpoint.altitude_m,
+                sp_h,
+                sp_v,
+                sp_a,
                 af,
                 dt,
                 substeps,
@@ -235,15 +300,15 @@ def simulate(
             if fw:
                 plant = fw_step(
                     plant,
-                    out.setpoint.heading_rad,
-                    out.setpoint.speed_m_s,
-                    out.setpoint.altitude_m,
+                    sp_h,
+                    sp_v,
+                    sp_a,
                     af,
                     dt,
                     active=moving,
                 )
             else:
-                plant = di_step(plant, out.u, af, dt, active=moving)
+                plant = di_step(plant, sp_u, af, dt, active=moving)
             if not check:
                 continue
             hit = contacts(plant.q, world, d_coll)

@@ -118,6 +118,18 @@ NOISE_SETTINGS: dict[str, dict[str, Any]] = {
         "stall_max_s": 0.2,
         "station_keep": True,
     },
+    # the wire, a tick of age, a tenth of the setpoints lost (each aircraft flies on the last
+    # it received) and station keeping: the losses of the lossy-links flight (test_flight_faults,
+    # 10 % each way); not its latency, whose round trip the service predicts across and which
+    # offline, as two ticks of age, is far harsher than over MAVLink (bench/RESULTS.md,
+    # 2026-12-13: S1 late in 64 % of seeds offline, in none of the flights; bench only)
+    "lossy": {
+        "position_noise_m": 0.02,
+        "heading_noise_rad": math.radians(1.0),
+        "obs_delay_ticks": 1,
+        "cmd_loss": 0.1,
+        "station_keep": True,
+    },
 }
 
 # (case, mission, plant, navigation) of every ltm-apf line of spec section 6

@@ -15,6 +15,9 @@ import numpy as np
 import pytest
 from paper_flights import LTM_CASES, NOISE_SETTINGS, acceptance_failures, fly_noisy
 
+from guidance.core.kinematics import Setpoint
+from guidance.simulate import Uplink
+
 SEEDS = (0, 1, 2, 3)
 
 # Not robust yet (measured over 16 seeds, bench/RESULTS.md): S0-fw with heading noise: the
@@ -104,3 +107,46 @@ def test_station_keeping_flies_arrived_aircraft_on_until_all_are_in() -> None:
         # the station keeping aircraft is under the law: its commands are recorded
         assert bool(np.isfinite(tr.heading_cmd[after, first][:-1]).all()) is moves
     assert kept.metrics["collisions"] == 0
+
+
+def _setpoint(n: int, value: float) -> Setpoint:
+    return Setpoint(np.full(n, value), np.full(n, 2.0 + value), np.full(n, 50.0))
+
+
+def test_uplink_delivers_setpoints_late_and_a_lost_one_leaves_the_last_received() -> None:
+    # simulate's cmd_delay_ticks / cmd_loss: what each aircraft flies at tick k
+    late = Uplink(2, 2, 0.0, None)
+    flown = []
+    for k in range(6):
+        if k != 4:  # tick 4: a host stall, no setpoint made; the ones on the way still land
+            late.send(k, _setpoint(2, float(k)), np.zeros((2, 2)))
+        flown.append(float(late.flown(k)[0][0]))
+    assert flown == [0.0, 0.0, 0.0, 1.0, 2.0, 3.0]  # the first at once, then two ticks late
+    lossy = Uplink(3, 0, 0.25, np.random.default_rng(7))
+    prev = None
+    fresh = 0
+    for k in range(2000):
+        lossy.send(k, _setpoint(3, float(k)), np.full((3, 2), float(k)))
+        h, v, _, u = lossy.flown(k)
+        assert np.all(h <= k) and np.array_equal(v, 2.0 + h) and np.array_equal(u[:, 0], h)
+        if prev is not None:  # either this tick's or, lost, the last one received
+            assert np.all((h == k) | (h == prev))
+        fresh += int(np.count_nonzero(h == k))
+        prev = h
+    assert abs(fresh / 6000 - 0.75) < 0.03  # 4.7 standard deviations of the binomial
+    with pytest.raises(RuntimeError, match="before the first send"):
+        Uplink(1, 0, 0.0, None).flown(0)
+
+
+def test_lost_and_late_setpoints_change_the_flight_and_bad_values_are_refused() -> None:
+    _, mission, plant, nav = LTM_CASES[2]  # S1
+    clean = fly_noisy(mission, plant, nav, 0)
+    for opts in ({"cmd_loss": 0.1}, {"cmd_delay_ticks": 1}):
+        a = fly_noisy(mission, plant, nav, 4, **opts)
+        b = fly_noisy(mission, plant, nav, 4, **opts)
+        assert np.array_equal(a.trajectory.q, b.trajectory.q)  # the seed fixes the losses
+        n = min(a.trajectory.q.shape[0], clean.trajectory.q.shape[0])
+        assert abs(a.trajectory.q[:n] - clean.trajectory.q[:n]).max() > 1e-3, opts
+    for bad, name in (({"cmd_loss": 1.0}, "cmd_loss"), ({"cmd_delay_ticks": -1}, "cmd_delay")):
+        with pytest.raises(ValueError, match=name):
+            fly_noisy(mission, plant, nav, 0, **bad)
