@@ -173,8 +173,8 @@ def simulate(
     where it arrived (D22). cmd_loss is the chance that one aircraft's setpoint of one tick is
     lost on its way (a lossy link): that aircraft flies on the last setpoint it received, as
     an autopilot holds it. cmd_delay_ticks delivers each setpoint that many control ticks
-    after the law made it (the link's latency toward the aircraft, which the service's
-    prediction of a sample's age does not cover).
+    after the law made it (the link's latency toward the aircraft; nothing predicts across
+    it here, where the service predicts each sample to when its setpoint takes effect).
     The truth is what the trajectory records and the contacts are judged on. With every option
     0 the run is the plain one bit for bit; the same options and seed give the same run.
     """
