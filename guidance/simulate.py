@@ -12,10 +12,9 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from numpy.typing import NDArray
 
 from guidance.core.formation_law import GuidanceLaw
-from guidance.core.kinematics import Setpoint, predict_on_arc
+from guidance.core.kinematics import FloatArray, Setpoint, predict_on_arc
 from guidance.core.params import Plant
 from guidance.core.scenario import Scenario
 from guidance.trajectory import FlightEvent, Trajectory
@@ -92,9 +91,6 @@ class _ContactGate:
         return bool((sx * sx + sy * sy < self.s2_max).any())
 
 
-FloatArray = NDArray[np.float64]
-
-
 class Uplink:
     """The setpoints on their way to the aircraft (simulate's cmd_delay_ticks and cmd_loss).
 
@@ -114,7 +110,9 @@ class Uplink:
         self._flown: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None
 
     def send(self, k: int, setpoint: Setpoint, u: FloatArray) -> None:
-        if self._flown is None:
+        # the first at once; and with nothing to delay or lose (the plain run) every one, with
+        # no queue in the simulator's step
+        if self._flown is None or (self._delay == 0 and self._rng is None):
             self._flown = (setpoint.heading_rad, setpoint.speed_m_s, setpoint.altitude_m, u)
             return
         self._queue.append((k, setpoint, u))
@@ -125,7 +123,7 @@ class Uplink:
             raise RuntimeError("Uplink.flown before the first send")
         while self._queue and self._queue[0][0] <= k - self._delay:
             _, sp, u = self._queue.pop(0)
-            if self._rng is None or self._loss == 0.0:
+            if self._rng is None:
                 self._flown = (sp.heading_rad, sp.speed_m_s, sp.altitude_m, u)
                 continue
             got = self._rng.random(self._n) >= self._loss
