@@ -14,7 +14,12 @@ from collections.abc import Callable
 import numpy as np
 
 from guidance.core.formation_law import GuidanceLaw
-from guidance.core.kinematics import FloatArray, Setpoint, predict_on_arc
+from guidance.core.kinematics import (
+    FloatArray,
+    Setpoint,
+    predict_on_arc,
+    predict_through_setpoints,
+)
 from guidance.core.params import Plant
 from guidance.core.scenario import Scenario
 from guidance.trajectory import FlightEvent, Trajectory
@@ -157,10 +162,10 @@ def simulate(
     position_noise_m adds seeded Gaussian noise to every observed position (the wire carries
     lat/lon in 1e-7 deg, about 1 cm), heading_noise_rad to every observed heading (course over
     ground from cm/s velocities), and obs_delay_ticks hands the law the state of that many
-    control ticks ago predicted to now along its arc (not past the heading last sent), with
-    the course rate of the tick before
-    it (the service's prediction of a sample's age, kinematics.predict_on_arc):
-    the law then sees the prediction's error, which is largest when a turn starts or ends.
+    control ticks ago predicted to now by flying it through the setpoints sent since, under the
+    inner loop the law assumes (the service's prediction of a sample's age,
+    kinematics.predict_through_setpoints; on its arc, kinematics.predict_on_arc, while the
+    setpoints since the sample are not all known): the law then sees the prediction's error.
     stall_rate_hz / stall_max_s model a stall of the ground station's host (a loaded or
     virtualised machine: 20-60 ms several times a second were measured on the build VM, 3x
     that in flight time at 3x accelerated time): stalls begin at that mean rate (per flight
@@ -223,6 +228,9 @@ def simulate(
     # the last obs_delay_ticks + 2 true states (q, psi, v): the law sees the oldest but one,
     # dead-reckoned to now with the course rate from the oldest
     past: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    # (tick, heading, speed) of the setpoints sent, the last obs_delay_ticks + 1 (NaN: not
+    # under the law's setpoints that tick, as an arrived aircraft frozen where it is)
+    sent_log: list[tuple[int, np.ndarray, np.ndarray]] = []
     held_until = -1  # the last tick of the current host stall
     out = None
     # the setpoints each aircraft flies: out's, or late and some lost (cmd_delay_ticks, cmd_loss)
@@ -248,8 +256,23 @@ def simulate(
             if at >= 1:
                 rate = np.angle(np.exp(1j * (seen_psi - past[at - 1][1]))) / control_dt
             age = (len(past) - 1 - at) * control_dt
-            sent = out.setpoint.heading_rad if out is not None and age > 0.0 else None
-            seen, seen_psi = predict_on_arc(seen, seen_psi, seen_v, rate, age, sent)
+            if age > 0.0:
+                # as the service: through the setpoints sent since the sample, where all
+                # are known; on the arc otherwise (the first ticks)
+                del sent_log[: -obs_delay_ticks - 1]
+                ages = np.full(n, age)
+                p_q, p_psi, p_v, known = predict_through_setpoints(
+                    seen, seen_psi, seen_v, ages,
+                    np.array([(j - k) * control_dt for j, _, _ in sent_log]),
+                    np.array([h for _, h, _ in sent_log]).reshape(-1, n),
+                    np.array([sp for _, _, sp in sent_log]).reshape(-1, n),
+                    scenario.limits, af.tau_heading_s, af.tau_speed_s, dt,
+                )  # fmt: skip
+                sent = out.setpoint.heading_rad if out is not None else None
+                a_q, a_psi = predict_on_arc(seen, seen_psi, seen_v, rate, age, sent)
+                seen = np.where(known[:, None], p_q, a_q)
+                seen_psi = np.where(known, p_psi, a_psi)
+                seen_v = np.where(known, p_v, seen_v)
         if position_noise_m > 0.0:
             seen = seen + rng.normal(0.0, position_noise_m, size=seen.shape)
         if heading_noise_rad > 0.0:
@@ -267,6 +290,15 @@ def simulate(
             moving = flying
         else:
             moving = np.ones(n, dtype=bool) if station_keep else flying
+        if obs_delay_ticks and not held:
+            sp = out.setpoint
+            sent_log.append(
+                (
+                    k,
+                    np.where(moving, sp.heading_rad, np.nan),
+                    np.where(moving, sp.speed_m_s, np.nan),
+                )
+            )
         t_s[k] = t
         q_s[k] = plant.q
         psi_s[k] = plant.psi

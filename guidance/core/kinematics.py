@@ -69,6 +69,85 @@ def predict_on_arc(
     return q + np.stack((dx, dy), axis=1), np.angle(np.exp(1j * (psi + dchi)))
 
 
+def predict_through_setpoints(
+    q: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    age_s: FloatArray,
+    effect_s: FloatArray,
+    heading: FloatArray,
+    speed: FloatArray,
+    limits: Limits,
+    tau_heading_s: float,
+    tau_speed_s: float,
+    dt_s: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+    """q, psi, v of each sample predicted age_s ahead by flying eq 12 under the inner loop
+    through the setpoints sent since: the service's prediction of a sample's age plus the
+    round trip, and the offline model of it (guidance.simulate, obs_delay_ticks).
+
+    effect_s (K,), ascending: when each setpoint sent took effect, relative to the moment
+    predicted to (<= 0); between two, an aircraft flies the older (an autopilot holds the
+    last setpoint it received). heading / speed (K, N): what each asked of each aircraft;
+    NaN: that aircraft was not under the law's setpoints then (loitering, handed back).
+    The inner loop is the one the law's setpoint lead assumes (module docstring): a
+    first-order approach of time constant tau, rate-limited by omega_lim(v) (eq 18) and by
+    a_t,max, in semi-implicit Euler steps of at most dt_s, as vehicle_sim.world.fw_steps.
+    covered[i] is False where a setpoint is not known for all of row i's age; those rows are
+    returned as given, for the caller to predict otherwise (a row of age 0 is covered).
+
+    Why not the arc of the sample's course rate (predict_on_arc): from two control ticks of
+    age the setpoints flown since the sample are no longer the one it was turning toward,
+    and the arc's error put the slot capture into a 3-tick limit cycle (S1 offline with two
+    ticks of age: late in 83-200 of 200 seeded flights on the arc, in none through these).
+    """
+    n = psi.shape[0]
+    age = np.maximum(np.asarray(age_s, dtype=np.float64).reshape(n), 0.0)
+    eff = np.asarray(effect_s, dtype=np.float64).reshape(-1)
+    k_n = eff.shape[0]
+    q_out, psi_out, v_out = q.copy(), psi.copy(), v.copy()
+    moving = age > 0.0
+    if k_n == 0 or not moving.any():
+        return q_out, psi_out, v_out, ~moving  # (a sample of age 0 needs no prediction)
+    if not dt_s > 0.0:
+        raise ValueError(f"predict_through_setpoints: dt_s must be > 0, got {dt_s!r}")
+    hdg = np.asarray(heading, dtype=np.float64).reshape(k_n, n)
+    spd = np.asarray(speed, dtype=np.float64).reshape(k_n, n)
+    # every row takes the same number of steps, each of its own length (age / steps <= dt)
+    steps = max(1, math.ceil(float(age.max()) / dt_s - 1e-9))
+    h = age / steps
+    # the setpoint in force at the start of every step, all steps at once; one taking
+    # effect within 1 us of a step's start counts from that step (the offline times are
+    # multiples of the control period, up to rounding)
+    t = -age[None, :] + np.arange(steps)[:, None] * h[None, :]
+    j = np.searchsorted(eff, t + 1e-6, side="right") - 1
+    rows = np.arange(n)[None, :]
+    cmd_h = np.where(j >= 0, hdg[np.maximum(j, 0), rows], np.nan)
+    cmd_v = np.where(j >= 0, spd[np.maximum(j, 0), rows], np.nan)
+    covered = (np.isfinite(cmd_h).all(axis=0) & np.isfinite(cmd_v).all(axis=0)) | ~moving
+    go = covered & moving
+    if not go.any():
+        return q_out, psi_out, v_out, covered
+    cmd_h, hg = cmd_h[:, go], h[go]
+    cmd_v = np.minimum(np.maximum(cmd_v[:, go], limits.v_min_m_s), limits.v_max_m_s)
+    inv_tau_h = 1.0 / np.maximum(tau_heading_s, hg)
+    inv_tau_v = 1.0 / np.maximum(tau_speed_s, hg)
+    v_min, v_max, a_max = limits.v_min_m_s, limits.v_max_m_s, limits.a_t_max_m_s2
+    w_max, r_min, n_max = limits.w_max_rad_s, limits.r_min_m, limits.n_max_m_s2
+    x_q, x_psi, x_v = q[go].copy(), psi[go].copy(), v[go].copy()
+    for k in range(steps):
+        err = wrap(cmd_h[k] - x_psi)
+        v_safe = np.maximum(x_v, 1e-9)
+        w_lim = np.minimum(np.minimum(w_max, v_safe / r_min), n_max / v_safe)
+        rate = np.minimum(np.maximum(err * inv_tau_h, -w_lim), w_lim)
+        acc = np.minimum(np.maximum((cmd_v[k] - x_v) * inv_tau_v, -a_max), a_max)
+        x_psi = wrap(x_psi + rate * hg)
+        x_v = np.minimum(np.maximum(x_v + acc * hg, v_min), v_max)
+        x_q = x_q + velocity(x_psi, x_v) * hg[:, None]
+    q_out[go], psi_out[go], v_out[go] = x_q, x_psi, x_v
+    return q_out, psi_out, v_out, covered
+
+
 def h_matrix(psi: FloatArray, v: FloatArray) -> FloatArray:
     """Eqs 14-15: H = [[cos psi, -v sin psi], [sin psi, v cos psi]], shape (N, 2, 2)."""
     c, s = np.cos(psi), np.sin(psi)

@@ -150,3 +150,21 @@ def test_lost_and_late_setpoints_change_the_flight_and_bad_values_are_refused() 
     for bad, name in (({"cmd_loss": 1.0}, "cmd_loss"), ({"cmd_delay_ticks": -1}, "cmd_delay")):
         with pytest.raises(ValueError, match=name):
             fly_noisy(mission, plant, nav, 0, **bad)
+
+
+@pytest.mark.parametrize("ticks", [2, 4])
+def test_s1_takes_a_round_trip_of_several_ticks_predicted_through_the_setpoints(
+    ticks: int,
+) -> None:
+    # samples 2 and 4 control ticks old (a 100 and 200 ms round trip at 20 Hz), on the wire
+    # with a tenth of the setpoints lost and station keeping: predicted on their arc, two
+    # ticks made S1 late in 83-200 of 200 seeds (a 3-tick limit cycle of the slot capture,
+    # bench/RESULTS.md 2026-12-13); predicted through the setpoints sent since, every
+    # aircraft is in well within the case's bound, with no contact
+    _, mission, plant, nav = LTM_CASES[2]  # S1
+    setting = {**NOISE_SETTINGS["lossy"], "obs_delay_ticks": ticks}
+    for seed in SEEDS:
+        run = fly_noisy(mission, plant, nav, seed, **setting)  # type: ignore[arg-type]
+        assert not acceptance_failures("S1", run), (seed, acceptance_failures("S1", run))
+        arrival = list(run.metrics["arrival_s"].values())
+        assert all(t is not None and t < 12.0 for t in arrival), (seed, arrival)

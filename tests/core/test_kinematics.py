@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from guidance.core import kinematics as km
 from guidance.core.formation_law import consensus_term, navigation_term
 from guidance.core.params import G0, LawParams, Limits
-from vehicle_sim.world import AirframeLimits, PlantState, fw_step
+from vehicle_sim.world import AirframeLimits, PlantState, fw_step, fw_steps
 
 LIM = Limits()
 A_PAPER = np.array(
@@ -171,3 +171,73 @@ def test_predict_on_arc_follows_the_turn_up_to_the_heading_last_sent() -> None:
     q2, psi2 = km.predict_on_arc(q, psi, v, rate, np.array([0.5, 0.0, 0.5]))
     assert psi2 == pytest.approx([0.5, 0.0, 0.5]) and q2[1] == pytest.approx([0.0, 0.0])
     assert q2[2] == pytest.approx(q1[0])
+
+
+def test_predict_through_setpoints_flies_the_simulated_inner_loop() -> None:
+    # five aircraft fly four random setpoints, a control period each, in vehicle_sim's
+    # plant; predicted from where they started, through the same four (the oldest in force
+    # at the sample), they end where the plant put them
+    rng = np.random.default_rng(7)
+    n, period, dt = 5, 0.05, 0.01
+    af = AirframeLimits()
+    start = PlantState.initial(
+        rng.normal(0, 3, (n, 2)), rng.uniform(-3, 3, n), rng.uniform(2, 6, n)
+    )
+    heading, speed = rng.uniform(-3, 3, (4, n)), rng.uniform(1, 7, (4, n))
+    truth = start
+    for k in range(4):
+        truth = fw_steps(truth, heading[k], speed[k], np.zeros(n), af, dt, 5)
+    effect = (np.arange(4) - 4) * period
+    q, psi, v, covered = km.predict_through_setpoints(
+        start.q, start.psi, start.v, np.full(n, 4 * period), effect, heading, speed, LIM,
+        af.tau_heading_s, af.tau_speed_s, dt,
+    )  # fmt: skip
+    assert covered.all()
+    assert q == pytest.approx(truth.q, abs=1e-9)
+    assert np.abs(km.wrap(psi - truth.psi)).max() < 1e-9
+    assert v == pytest.approx(truth.v, abs=1e-9)
+    # a sample taken later (two periods of age) flies only the setpoints since it
+    mid = start
+    for k in range(2):
+        mid = fw_steps(mid, heading[k], speed[k], np.zeros(n), af, dt, 5)
+    q2, _, _, _ = km.predict_through_setpoints(
+        mid.q, mid.psi, mid.v, np.full(n, 2 * period), effect, heading, speed, LIM,
+        af.tau_heading_s, af.tau_speed_s, dt,
+    )  # fmt: skip
+    assert q2 == pytest.approx(truth.q, abs=1e-9)
+
+
+def test_predict_through_setpoints_leaves_what_it_cannot_know() -> None:
+    # aircraft 0 flies east at 4 m/s on its own heading: a straight line; aircraft 1 was not
+    # under the law's setpoints for part of its age (NaN), aircraft 2's sample predates every
+    # setpoint known, aircraft 3 is of age 0: those three are returned as given
+    q = np.zeros((4, 2))
+    psi, v = np.zeros(4), np.full(4, 4.0)
+    age = np.array([0.1, 0.1, 0.3, 0.0])
+    effect = np.array([-0.2, -0.1, -0.05])
+    heading = np.array([[0.0, 0.0, 1.0, 1.0], [0.0, np.nan, 1.0, 1.0], [0.0, 0.0, 1.0, 1.0]])
+    speed = np.full((3, 4), 4.0)
+    q1, psi1, v1, covered = km.predict_through_setpoints(
+        q, psi, v, age, effect, heading, speed, LIM, 0.05, 0.05, 0.01
+    )
+    assert covered.tolist() == [True, False, False, True]
+    assert q1[0] == pytest.approx([0.4, 0.0]) and psi1[0] == 0.0 and v1[0] == 4.0
+    assert (q1[1:] == 0.0).all() and (psi1[1:] == 0.0).all() and (v1[1:] == 4.0).all()
+    # nothing sent at all: nothing covered but the sample of age 0
+    _, _, _, none = km.predict_through_setpoints(
+        q, psi, v, age, np.empty(0), np.empty((0, 4)), np.empty((0, 4)), LIM, 0.05, 0.05, 0.01
+    )
+    assert none.tolist() == [False, False, False, True]
+    with pytest.raises(ValueError, match="dt_s"):
+        km.predict_through_setpoints(q, psi, v, age, effect, heading, speed, LIM, 0.05, 0.05, 0.0)
+
+
+def test_predict_through_setpoints_turns_at_the_rate_limit() -> None:
+    # a reversal asked of an aircraft at 2 m/s with R_min 1 m: it turns at 2 rad/s (eq 18),
+    # not at err / tau, and keeps its speed
+    lim = replace(LIM, r_min_m=1.0, w_max_rad_s=5.0)
+    _, psi, v, _ = km.predict_through_setpoints(
+        np.zeros((1, 2)), np.zeros(1), np.full(1, 2.0), np.full(1, 0.2), np.array([-0.2]),
+        np.full((1, 1), 3.0), np.full((1, 1), 2.0), lim, 0.05, 0.05, 0.01,
+    )  # fmt: skip
+    assert psi[0] == pytest.approx(0.4) and v[0] == pytest.approx(2.0)

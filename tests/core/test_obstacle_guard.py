@@ -162,13 +162,16 @@ def test_s6_under_noise_keeps_the_margin_with_the_guard_and_not_without() -> Non
     assert bare.metrics["min_clearance_m"] < 0.25, bare.metrics["min_clearance_m"]
 
 
-def test_s6_with_a_tick_of_delay_keeps_off_row_1_with_the_latch_and_not_without(
+def test_s6_with_a_tick_of_delay_keeps_off_row_1_latched_or_not(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     # seed 17 of the aged setting (a whole control tick of observation delay): uav1 5 m out
-    # with row 1's head-on obstacle on its nose. Chosen afresh each tick, the guard's side
-    # followed the zigzag of the delayed heading and commanded the two tangents in turn;
-    # the aircraft flew on between them into o1 (clearance -0.37 m)
+    # with row 1's head-on obstacle on its nose. With the sample predicted on its arc
+    # (kinematics.predict_on_arc, before the prediction through the setpoints sent), the
+    # delayed heading zigzagged, the guard's side chosen afresh each tick followed it and
+    # the aircraft flew on between the two tangents into o1 (clearance -0.37 m); the latch
+    # (test_the_side_is_latched_while_the_guard_turns_tick_after_tick) kept it off. Predicted
+    # through the setpoints there is no zigzag to follow: it keeps off either way
     import sys
     from pathlib import Path
 
@@ -198,4 +201,4 @@ def test_s6_with_a_tick_of_delay_keeps_off_row_1_with_the_latch_and_not_without(
 
     monkeypatch.setattr(obstacle_guard, "guard_headings", unlatched)
     bare = fly()
-    assert bare.metrics["min_clearance_m"] < 0.0, bare.metrics["min_clearance_m"]
+    assert not acceptance_failures("S6", bare), acceptance_failures("S6", bare)
