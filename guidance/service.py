@@ -23,6 +23,7 @@ import contextlib
 import logging
 import math
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from contextlib import AsyncExitStack
 from dataclasses import dataclass, field, replace
@@ -38,7 +39,12 @@ from numpy.typing import NDArray
 # COM_OF_LOSS_T (the simulator in another process kept flying and fell back to Hold).
 from guidance.core import separation as sep
 from guidance.core.formation_law import GuidanceLaw, promote_leader
-from guidance.core.kinematics import predict_on_arc, turn_rate_limit, velocity
+from guidance.core.kinematics import (
+    predict_on_arc,
+    predict_through_setpoints,
+    turn_rate_limit,
+    velocity,
+)
 from guidance.core.scenario import Formation, Obstacles, Scenario
 from guidance.errors import GuidanceError
 from guidance.events import (
@@ -374,6 +380,9 @@ class FormationService:
         self._wire_t: float | None = None  # when the last tick's last setpoint went out
         # (tick, heading per aircraft, NaN where none) of the last setpoints sent, if any
         self._sent: tuple[int, FloatArray] | None = None
+        # (wall, heading, speed per aircraft, NaN where none) of the setpoints sent over the
+        # last half second and more: what each sample is predicted through (_fleet_arrays)
+        self._sent_log: deque[tuple[float, FloatArray, FloatArray]] = deque()
         self._stop = asyncio.Event()
         self._stop_reason = "stopped"
         self._paused = False
@@ -910,8 +919,9 @@ class FormationService:
         """q (N,2), psi, v from the freshest samples; ok[i] False where no usable sample.
 
         A sample not newer than the one used last tick, or older than `stale_after_s`, is
-        stale: it is counted and dead-reckoned to now along its own velocity (never passed
-        as a new measurement); one older than the heartbeat timeout is not used at all.
+        stale: it is counted, and like every sample predicted to when this tick's setpoint
+        takes effect (never passed as a new measurement); one older than the heartbeat
+        timeout is not used at all.
         """
         n = self.n
         lat = np.zeros(n)
@@ -921,8 +931,8 @@ class FormationService:
         w = np.zeros(n)
         age = np.zeros(n)
         ok = np.zeros(n, dtype=bool)
-        known = [s.rtt_s for s in self.slots if s.rtt_s > 0.0]
-        fleet_rtt = float(np.median(known)) if known else 0.0
+        rtts = [s.rtt_s for s in self.slots if s.rtt_s > 0.0]
+        fleet_rtt = float(np.median(rtts)) if rtts else 0.0
         for s in self.slots:
             st = s.proxy.state
             if st is None:
@@ -947,18 +957,46 @@ class FormationService:
                 self.stats.stale_samples += 1
             s.last_seq = st.seq
         x, y = self.frame.to_enu(lat, lon)
-        # along the arc the aircraft is turning on (constant course rate w over the age): a
-        # turning neighbour predicted straight ahead was off by metres and degrees at the gap
-        # of S4, enough for the law to send a follower the other way round an obstacle; but
-        # not past the heading it was sent the tick before, where its inner loop stops turning
-        # (kinematics.predict_on_arc: across 0.1-0.2 s of latency a reversing turn predicted
-        # on flew an aircraft into o2 in a limit cycle, S1 with 50 +- 20 ms each way)
+        q0 = np.stack((np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)), axis=1)
+        # flown through the setpoints sent since the sample, under the inner loop the law's
+        # setpoint lead assumes (kinematics.predict_through_setpoints): on the arc of its
+        # course rate (below) the slot capture went into a limit cycle from about 100 ms of
+        # round trip (S1: most flights ran to their duration, one aircraft circling its slot)
+        scale = self.config.time_scale or self._ref_slot().proxy.clock.scale
+        log_ = self._sent_log
+        effect = np.array([-scale * (wall - w_j) for w_j, _, _ in log_])
+        sc = self.scenario
+        q_t, psi_t, v_t, known = predict_through_setpoints(
+            q0, psi, v, age, effect,
+            np.array([h for _, h, _ in log_]).reshape(-1, n),
+            np.array([sp for _, _, sp in log_]).reshape(-1, n),
+            sc.limits, self.config.tau_heading_s, self.config.tau_speed_s,
+            self.config.inner_dt_s if self.config.inner_dt_s is not None else sc.physics_dt_s,
+        )  # fmt: skip
+        # where they are not all known (the first ticks, an aircraft just back under the
+        # law): along the arc the aircraft is turning on (constant course rate w over the
+        # age; a turning neighbour predicted straight ahead was off by metres and degrees at
+        # the gap of S4, enough for the law to send a follower the other way round an
+        # obstacle), but not past the heading it was sent the tick before, where its inner
+        # loop stops turning (kinematics.predict_on_arc)
         last = self._sent
         sent = last[1] if last is not None and last[0] == self.tick_no - 1 else None
-        q0 = np.stack((np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)), axis=1)
-        q, psi = predict_on_arc(q0, psi, v, w, age, sent)
+        q_a, psi_a = predict_on_arc(q0, psi, v, w, age, sent)
+        q = np.where(known[:, None], q_t, q_a)
+        psi = np.where(known, psi_t, psi_a)
+        v = np.where(known, v_t, v)
         q[~ok] = 0.0
         return q, psi, v, ok
+
+    def _log_sent(self, wall: float, heading: FloatArray, speed: FloatArray) -> None:
+        """Keep this tick's setpoints, and those back to the oldest sample still predicted
+        (half a second of vehicle time, _fleet_arrays; the one in force then included)."""
+        log_ = self._sent_log
+        log_.append((wall, heading.copy(), speed.copy()))
+        scale = self.config.time_scale or self._ref_slot().proxy.clock.scale
+        horizon = wall - (0.5 + 2.0 / self.scenario.control_rate_hz) / max(scale, 1e-3)
+        while len(log_) >= 2 and log_[1][0] <= horizon:
+            log_.popleft()
 
     def _obstacles(self) -> Obstacles:
         rows = list(self.known_obstacles.values())
@@ -1164,7 +1202,9 @@ class FormationService:
                     )
                 except (LinkError, VehicleStateError, ValueError) as exc:
                     log.warning("%s: setpoint not sent: %s", s.cfg.id, exc)
+                    heading[i] = speed[i] = np.nan
             self._sent = (self.tick_no, heading.copy())  # NaN: no setpoint (predict_on_arc)
+            self._log_sent(wall, heading, speed)
             # tick-to-wire ends here: the records and the observers' snapshot come after the
             # setpoints and are not part of it (they were, by a few hundred us at 100 aircraft
             # with an MQTT observer, charged to the bridge in bench_mqtt)
