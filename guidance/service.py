@@ -220,6 +220,10 @@ class Slot:
 
 # a tick this late (wall s) first lets the loop read what arrived during the stall
 LATE_YIELD_S = 0.02
+# a sample is predicted across its age and the round trip up to this long (vehicle s): the
+# link's latency each way the flights take is about a third of it (S1 over MAVLink with 10 %
+# loss: in at 200 ms each way, contacts at 300 ms, bench/RESULTS.md 2026-12-13)
+PREDICT_MAX_S = 1.0
 # the fleet is handed back at a moment no two aircraft are about to meet (over this look-ahead,
 # vehicle s; `_clear_to_hand_back`), station keeping until then, at most HANDBACK_WAIT_S longer
 HANDBACK_CLEAR_S = 1.0
@@ -946,11 +950,11 @@ class FormationService:
             w[i] = st.turn_rate_rad_s
             # predicted to when this tick's setpoint takes effect: time since receipt plus
             # the round trip (telemetry in, setpoint out; the fleet's median until this
-            # aircraft has its own sample), at most half a second
+            # aircraft has its own sample), at most PREDICT_MAX_S
             rtt = s.rtt_s if s.rtt_s > 0.0 else fleet_rtt
             # (a held aircraft, see VehicleState.held, is where it reports until released:
             # the law's start state, t = 0, is its held state, as offline)
-            age[i] = 0.0 if st.held else min(a + rtt, 0.5)
+            age[i] = 0.0 if st.held else min(a + rtt, PREDICT_MAX_S)
             ok[i] = True
             if count and (st.seq <= s.last_seq or a > self.config.stale_after_s):
                 s.stale_ticks += 1
@@ -990,11 +994,11 @@ class FormationService:
 
     def _log_sent(self, wall: float, heading: FloatArray, speed: FloatArray) -> None:
         """Keep this tick's setpoints, and those back to the oldest sample still predicted
-        (half a second of vehicle time, _fleet_arrays; the one in force then included)."""
+        (PREDICT_MAX_S of vehicle time, _fleet_arrays; the one in force then included)."""
         log_ = self._sent_log
         log_.append((wall, heading.copy(), speed.copy()))
         scale = self.config.time_scale or self._ref_slot().proxy.clock.scale
-        horizon = wall - (0.5 + 2.0 / self.scenario.control_rate_hz) / max(scale, 1e-3)
+        horizon = wall - (PREDICT_MAX_S + 2.0 / self.scenario.control_rate_hz) / max(scale, 1e-3)
         while len(log_) >= 2 and log_[1][0] <= horizon:
             log_.popleft()
 

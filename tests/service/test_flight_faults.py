@@ -80,6 +80,33 @@ async def test_lossy_late_links_obstacle_mission_completes_without_collision(fly
     assert set(flight.result.phases.values()) == {Phase.HANDED_BACK}
 
 
+# three times the issue's latency: on the arc of each sample's turn (the prediction before
+# the one through the setpoints sent) S1 took 50 ms each way, not 100 (most flights ran to
+# their duration, an aircraft circling its slot) nor 150 (contacts in every PX4 run); through
+# the setpoints, 6 of 6 in by 11.1 s at 150 ms (bench/RESULTS.md, 2026-12-13)
+SLOW_LINK = {"loss": 0.10, "latency_s": 0.15, "jitter_s": 0.02}
+
+
+@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
+async def test_a_150_ms_link_each_way_still_brings_s1_in(fly: Any, flavour: str) -> None:
+    """S1 with 10 % loss and 150 +- 20 ms latency on every link, both ways: the round trip
+    of six control ticks is predicted across, and the fleet comes in without contact."""
+
+    async def during(service: Any, sim: Any) -> None:
+        for a in sim.ids:
+            sim.inject_fault(a, **SLOW_LINK)
+
+    flight = await fly("paper-fig8-obstacles.yaml", flavour, during=during, command_retries=5)
+    m = flight.metrics
+    assert flight.result.reason == "arrived", flight.result.phases
+    assert m is not None and m["collisions"] == 0, m["contacts"]
+    assert flight.sim_collisions == []
+    # judged from the ground truth: every aircraft within r_goal of its slot, in time
+    assert all(t is not None and t < 15.0 for t in m["arrival_s"].values()), m["arrival_s"]
+    assert m["min_separation_m"] >= flight.config.scenario.params.d_coll_u_m
+    assert set(flight.result.phases.values()) == {Phase.HANDED_BACK}
+
+
 async def test_follower_link_cut_others_reform_it_rejoins_its_failsafe_holds(fly: Any) -> None:
     """uav2's link cut for 5 s (vehicle time) mid-flight, then restored."""
     record: dict[str, Any] = {"modes_during_cut": set(), "others_phases": set()}

@@ -254,6 +254,56 @@ def test_a_sample_is_predicted_along_its_turn_but_not_past_the_heading_last_sent
     assert float(psi[1]) == pytest.approx(float(psi_free[1]), abs=1e-9)
 
 
+def test_a_sample_is_predicted_through_the_setpoints_sent_since_it() -> None:
+    """Where the setpoints sent over the sample's age are known, the sample is flown through
+    them under the inner loop the law assumes (kinematics.predict_through_setpoints), not on
+    along its turn: aircraft turning left at 2 rad/s, sent a heading 0.5 rad to the right
+    of their course for the last 0.4 s, are predicted on that heading. The arc takes over
+    for an aircraft with a tick not sent to it, and for all once the log no longer reaches
+    back to the sample (S1 over MAVLink: in by 11 s at 150 ms each way, where on the arc
+    most flights ran to their duration from 100 ms)."""
+    fleet = FakeFleet()
+    svc = fleet.svc
+    for s in svc.slots:
+        s.rtt_s = 0.2
+    x = y = 0.0
+    for j in range(5):  # turning left at 2 rad/s, 3 m/s, the last sample at course 0.2 rad
+        c = 0.05 * j
+        for k in range(5):
+            fleet.position(k, 2000 + 25 * j, x, y, 3.0 * math.cos(c), 3.0 * math.sin(c))
+        x, y = x + 0.075 * math.cos(c), y + 0.075 * math.sin(c)
+    wall = time.monotonic()
+    svc.tick_no = 7
+    q_arc, psi_arc, _, _ = svc._fleet_arrays(wall, count=False)  # nothing logged: the arc
+    heading = np.full(5, 0.2 - 0.5)
+    heading[3] = 0.2  # aircraft 3: its course held
+    speed = np.full(5, 3.0)
+    for back in (0.4, 0.3, 0.2, 0.1, 0.05):
+        svc._log_sent(wall - back, heading, speed)
+    gap = heading.copy()
+    gap[4] = np.nan  # aircraft 4: one tick not sent to it
+    svc._log_sent(wall - 0.02, gap, speed)
+    q, psi, v, ok = svc._fleet_arrays(wall, count=False)
+    assert ok.all()
+    for k in range(3):
+        assert float(psi[k]) == pytest.approx(0.2 - 0.5, abs=0.02), psi
+        assert float(psi_arc[k]) > 0.2 + 0.25  # on the arc: on to the left
+    assert float(psi[3]) == pytest.approx(0.2, abs=0.01)
+    # aircraft 3 straight on at 3 m/s over the age (the 0.2 s round trip and the time since
+    # receipt), from its last sample
+    last_x, last_y = x - 0.075 * math.cos(0.2), y - 0.075 * math.sin(0.2)
+    dx, dy = float(q[3, 0]) - last_x, float(q[3, 1]) - last_y
+    assert 0.6 <= math.hypot(dx, dy) < 0.7 and math.atan2(dy, dx) == pytest.approx(0.2, abs=0.02)
+    assert float(psi[4]) == pytest.approx(float(psi_arc[4]), abs=1e-9)
+    assert q[4] == pytest.approx(q_arc[4], abs=1e-9)
+    assert v == pytest.approx(3.0, abs=0.01)
+    # a log that does not reach back to the sample: the arc for all
+    svc._sent_log.clear()
+    svc._log_sent(wall - 0.05, heading, speed)
+    _, psi, _, _ = svc._fleet_arrays(wall, count=False)
+    assert psi == pytest.approx(psi_arc, abs=1e-9)
+
+
 def test_a_new_target_while_station_keeping_sends_the_fleet_on() -> None:
     """An operator's set_target (MQTT) after the fleet is in but before its hand-back: the
     aircraft station keeping fly on to the new slots (left ARRIVED, the whole fleet counted
