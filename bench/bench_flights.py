@@ -4,12 +4,17 @@ The flights of tests/service (the bundled simulator in-process at 3x, as `fly_si
 them), judged as their tests judge them: a paper mission `S4-ardupilot` by its spec section
 6 figures (test_flight_paper.acceptance_misses); `lossy` is S1 in PX4 with 10 % loss and
 50 +- 20 ms latency on every link (test_flight_faults: arrived, no contact, m_s and d_coll
-held); `takeoff-px4` / `takeoff-ardupilot` the formation mission from the ground
-(test_flight_takeoff: arrived, no contact). A test passes or fails once; this gives the
+held); `slow-px4` / `slow-ardupilot` the same at 150 +- 20 ms (test_flight_faults: arrived,
+every aircraft in by 15 s from the ground truth, no contact, d_coll held); `takeoff-px4` /
+`takeoff-ardupilot` the formation mission from the ground (test_flight_takeoff: arrived, no
+contact). A test passes or fails once; this gives the
 rate that one run cannot, and how each failure failed.
 
     .venv/bin/python bench/bench_flights.py [--runs 10] [--cases S6-px4 lossy takeoff-px4]
-        [--keep DIR] [--no-write]
+        [--keep DIR] [--link JSON] [--no-write]
+
+--link JSON replaces the link faults of `lossy` and `slow-*` (vehicle_sim's inject_fault
+options, e.g. '{"loss": 0.1, "latency_s": 0.3, "jitter_s": 0.05}'): the latency table.
 
 --keep DIR records every run (the service's --out files, a .tlog per aircraft and
 trajectories.csv; the run's metrics.json; the simulator's ground truth, truth.jsonl, which
@@ -23,7 +28,9 @@ import argparse
 import asyncio
 import datetime as dt
 import json
+import math
 import os
+import shlex
 import shutil
 import sys
 import tempfile
@@ -36,7 +43,7 @@ RESULTS = ROOT / "bench" / "RESULTS.md"
 sys.path.insert(0, str(ROOT))
 
 from tests.service.conftest import MISSIONS, fly_sim  # noqa: E402
-from tests.service.test_flight_faults import LOSSY_LINK  # noqa: E402
+from tests.service.test_flight_faults import LOSSY_LINK, SLOW_LINK  # noqa: E402
 from tests.service.test_flight_paper import CASES, acceptance_misses  # noqa: E402
 from tests.service.test_flight_takeoff import write_takeoff_mission  # noqa: E402
 
@@ -58,13 +65,22 @@ def _save_metrics(rec: Path | None, f: Any) -> None:
         (rec / "metrics.json").write_text(json.dumps(f.metrics, indent=2, default=str))
 
 
-async def fly_lossy(rec: Path | None = None) -> dict[str, str]:
+async def fly_lossy(
+    rec: Path | None = None,
+    flavour: str = "px4",
+    link: dict[str, float] | None = None,
+    in_by_s: float | None = None,
+) -> dict[str, str]:
+    """S1 with link faults on every link (default the lossy-links flight's); in_by_s: every
+    aircraft must be within r_goal of its slot by then, judged from the ground truth."""
+    faults = LOSSY_LINK if link is None else link
+
     async def during(service: Any, sim: Any) -> None:
         for a in sim.ids:
-            sim.inject_fault(a, **LOSSY_LINK)
+            sim.inject_fault(a, **faults)
 
     f = await fly_sim(
-        "paper-fig8-obstacles.yaml", "px4", during=during, command_retries=5, **_recording(rec)
+        "paper-fig8-obstacles.yaml", flavour, during=during, command_retries=5, **_recording(rec)
     )
     _save_metrics(rec, f)
     m, prm = f.metrics, f.config.scenario.params
@@ -75,8 +91,11 @@ async def fly_lossy(rec: Path | None = None) -> dict[str, str]:
         return out
     if m["collisions"] or f.sim_collisions:
         out["collision"] = f"{m['contacts']} {f.sim_collisions}"
-    if m["min_clearance_m"] < prm.m_s_m:
+    if in_by_s is None and m["min_clearance_m"] < prm.m_s_m:
         out["c_min"] = f"{m['min_clearance_m']:.3f}"
+    late = {a: t for a, t in m["arrival_s"].items() if t is None or t >= (in_by_s or math.inf)}
+    if in_by_s is not None and late:
+        out["late"] = str(late)
     if m["min_separation_m"] < prm.d_coll_u_m:
         out["s_min"] = f"{m['min_separation_m']:.3f}"
     phases = {p.value for p in f.result.phases.values()}
@@ -97,7 +116,11 @@ async def fly_takeoff(flavour: str, path: Path, rec: Path | None = None) -> dict
 
 
 async def run(
-    case: str, runs: int, workdir: Path, keep: Path | None = None
+    case: str,
+    runs: int,
+    workdir: Path,
+    keep: Path | None = None,
+    link: dict[str, float] | None = None,
 ) -> tuple[int, list[str]]:
     passed, why = 0, []
     takeoff = workdir / "takeoff.yaml"
@@ -106,7 +129,9 @@ async def run(
     for k in range(runs):
         rec = None if keep is None else workdir / f"{case}-run{k}"
         if case == "lossy":
-            misses = await fly_lossy(rec)
+            misses = await fly_lossy(rec, link=link)
+        elif case.startswith("slow-"):
+            misses = await fly_lossy(rec, case[5:], SLOW_LINK if link is None else link, 15.0)
         elif case.startswith("takeoff-"):
             misses = await fly_takeoff(case.split("-", 1)[1], takeoff, rec)
         else:
@@ -136,9 +161,11 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--cases", nargs="+", default=DEFAULT)
     ap.add_argument("--keep", type=Path, default=None, metavar="DIR", help="keep failing runs")
+    ap.add_argument("--link", type=json.loads, default=None, metavar="JSON")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
     known = [f"{s}-{f}" for s in CASES for f in FLAVOURS] + ["lossy"]
+    known += [f"slow-{f}" for f in FLAVOURS]
     known += [f"takeoff-{f}" for f in FLAVOURS]
     bad = [c for c in args.cases if c not in known]
     if bad:
@@ -149,7 +176,7 @@ def main() -> int:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for case in args.cases:
-            passed, why = asyncio.run(run(case, args.runs, Path(tmp), args.keep))
+            passed, why = asyncio.run(run(case, args.runs, Path(tmp), args.keep, args.link))
             rows.append((case, passed, why))
     wall = time.perf_counter() - t0
     load = os.getloadavg()[0]
@@ -158,7 +185,7 @@ def main() -> int:
         print(f"{case:18s} {passed}/{args.runs}" + (f"  ({why[0]})" if why else ""))
     if not args.no_write:
         stamp = dt.datetime.now().strftime("%Y-%m-%d %H:%M")
-        cmd = "python bench/bench_flights.py " + " ".join(sys.argv[1:])
+        cmd = "python bench/bench_flights.py " + shlex.join(sys.argv[1:])
         text = f"\n## Flight-test flights, pass rates, {stamp}\n\n"
         text += f"Command: `{cmd.strip()}`; the bundled simulator in-process at 3x over loopback "
         text += "UDP, each flight judged as its test judges it (see the script's docstring); "
