@@ -165,7 +165,8 @@ def simulate(
     control ticks ago predicted to now by flying it through the setpoints sent since, under the
     inner loop the law assumes (the service's prediction of a sample's age,
     kinematics.predict_through_setpoints; on its arc, kinematics.predict_on_arc, while the
-    setpoints since the sample are not all known): the law then sees the prediction's error.
+    setpoints since the sample are not all known, and for the double integrator, which flies
+    u and not the setpoints): the law then sees the prediction's error.
     stall_rate_hz / stall_max_s model a stall of the ground station's host (a loaded or
     virtualised machine: 20-60 ms several times a second were measured on the build VM, 3x
     that in flight time at 3x accelerated time): stalls begin at that mean rate (per flight
@@ -256,7 +257,11 @@ def simulate(
             if at >= 1:
                 rate = np.angle(np.exp(1j * (seen_psi - past[at - 1][1]))) / control_dt
             age = (len(past) - 1 - at) * control_dt
-            if age > 0.0:
+            if age > 0.0 and not fw:
+                # the double integrator flies u, not the setpoints: on its arc
+                sent = out.setpoint.heading_rad if out is not None else None
+                seen, seen_psi = predict_on_arc(seen, seen_psi, seen_v, rate, age, sent)
+            elif age > 0.0:
                 # as the service: through the setpoints sent since the sample, where all
                 # are known; on the arc otherwise (the first ticks)
                 del sent_log[: -obs_delay_ticks - 1]
@@ -290,7 +295,7 @@ def simulate(
             moving = flying
         else:
             moving = np.ones(n, dtype=bool) if station_keep else flying
-        if obs_delay_ticks and not held:
+        if obs_delay_ticks and fw and not held:
             sp = out.setpoint
             sent_log.append(
                 (

@@ -168,3 +168,13 @@ def test_s1_takes_a_round_trip_of_several_ticks_predicted_through_the_setpoints(
         assert not acceptance_failures("S1", run), (seed, acceptance_failures("S1", run))
         arrival = list(run.metrics["arrival_s"].values())
         assert all(t is not None and t < 12.0 for t in arrival), (seed, arrival)
+
+
+def test_the_double_integrator_s_aged_samples_are_predicted_on_their_arc() -> None:
+    # the DI plant flies u, not the heading setpoints: predicted through those (as the FW
+    # plant's are), S3-di's formation arrived after 25 s in 185 of 200 seeds of `aged`
+    case = "S3-di"
+    _, mission, plant, nav = next(c for c in LTM_CASES if c[0] == case)
+    for seed in SEEDS:
+        run = fly_noisy(mission, plant, nav, seed, **NOISE_SETTINGS["aged"])
+        assert not acceptance_failures(case, run), (seed, acceptance_failures(case, run))
