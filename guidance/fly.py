@@ -89,7 +89,6 @@ def config_for_sim(
     from guidance.mavlink.autopilots import AutopilotKind
     from guidance.mavlink.urls import ConnectionUrl
     from guidance.service import ServiceConfig
-    from guidance.simulate import airframe_limits
 
     cfg = ServiceConfig.from_mission(mission)
     by_id = {a.id: a for a in cfg.aircraft}
@@ -103,13 +102,10 @@ def config_for_sim(
         aircraft.append(
             dataclasses.replace(a, url=ConnectionUrl.parse(sim.endpoints[ac.id]), autopilot=kind)
         )
-    af = airframe_limits(cfg.scenario)
     cfg = dataclasses.replace(
         cfg,
         aircraft=tuple(aircraft),
         time_scale=sim.speed,
-        tau_heading_s=af.tau_heading_s,
-        tau_speed_s=af.tau_speed_s,
         # the paper's metre-scale slots: hand back into the tightest circle the airframe flies
         loiter_radius_m=1.5 * cfg.scenario.limits.r_min_m,
     )

@@ -150,6 +150,11 @@ class LimitsSpec(_Model):
     a_t_max_m_s2: PositiveReal = 5.0
     w_max_rad_s: PositiveReal | None = None
     a_di_m_s2: PositiveReal = 20.0
+    # the autopilot's response to a heading / speed setpoint (first-order time constants, s):
+    # the law's setpoint lead and the sample prediction model it, the bundled simulator flies
+    # it; the default is the bundled simulator's
+    heading_tau_s: PositiveReal = 0.05
+    speed_tau_s: PositiveReal = 0.05
 
     @model_validator(mode="after")
     def _consistent(self) -> LimitsSpec:
@@ -170,6 +175,8 @@ class LimitsSpec(_Model):
             w_max_rad_s=w_max,
             a_t_max_m_s2=self.a_t_max_m_s2,
             a_di_m_s2=self.a_di_m_s2,
+            tau_heading_s=self.heading_tau_s,
+            tau_speed_s=self.speed_tau_s,
         )
 
 

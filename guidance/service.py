@@ -112,8 +112,6 @@ class ServiceConfig:
     stale_after_s: float = 0.25  # a state older than this (vehicle time) counts as stale
     max_duration_s: float | None = None  # default: the scenario's duration_s
     out_dir: Path | None = None
-    # the autopilot's inner loop as the law's setpoint lead models it (core GuidanceLaw);
-    # defaults: the bundled simulator's airframe (vehicle_sim.world.AirframeLimits)
     record_after_s: float = 0.5  # vehicle seconds recorded after the last arrival
     # an aircraft at its slot: "station_keep" (kept under the law until every aircraft has
     # arrived, then the fleet is handed back together) or "loiter" (its final action at
@@ -126,9 +124,9 @@ class ServiceConfig:
     # beyond d_coll) is under this margin; COLLISION under 0 / under d_coll (mission's
     # bridge.mqtt.near_miss_margin_m when it has one)
     near_miss_margin_m: float = 0.25
-    tau_heading_s: float = 0.05
-    tau_speed_s: float = 0.05
-    inner_dt_s: float | None = None  # default: the scenario's physics_dt_s
+    # the step of the autopilot's inner loop as the law's setpoint lead and the sample
+    # prediction model it (its time constants: the scenario's limits); default physics_dt_s
+    inner_dt_s: float | None = None
 
     def __post_init__(self) -> None:
         seen: dict[tuple[ConnectionUrl, int], str] = {}
@@ -277,8 +275,8 @@ class Law:
             sc.method,
             sc.plant,
             1.0 / sc.control_rate_hz,
-            tau_heading_s=config.tau_heading_s,
-            tau_speed_s=config.tau_speed_s,
+            tau_heading_s=sc.limits.tau_heading_s,
+            tau_speed_s=sc.limits.tau_speed_s,
             inner_dt_s=config.inner_dt_s if config.inner_dt_s is not None else sc.physics_dt_s,
             altitude_m=sc.altitude_m,
             # station keeping: an aircraft at its slot stays under the law (core docstring)
@@ -974,7 +972,7 @@ class FormationService:
             q0, psi, v, age, effect,
             np.array([h for _, h, _ in log_]).reshape(-1, n),
             np.array([sp for _, _, sp in log_]).reshape(-1, n),
-            sc.limits, self.config.tau_heading_s, self.config.tau_speed_s,
+            sc.limits, sc.limits.tau_heading_s, sc.limits.tau_speed_s,
             self.config.inner_dt_s if self.config.inner_dt_s is not None else sc.physics_dt_s,
         )  # fmt: skip
         # where they are not all known (the first ticks, an aircraft just back under the

@@ -35,7 +35,7 @@ from vehicle_sim.world import (
 
 
 def airframe_limits(scenario: Scenario) -> AirframeLimits:
-    """The simulated airframe with the scenario's limits (eqs 18-19) and default inner loop."""
+    """The simulated airframe with the scenario's limits (eqs 18-19) and inner loop."""
     lim = scenario.limits
     return AirframeLimits(
         v_min_m_s=lim.v_min_m_s,
@@ -45,6 +45,8 @@ def airframe_limits(scenario: Scenario) -> AirframeLimits:
         n_max_m_s2=lim.n_max_m_s2,
         a_t_max_m_s2=lim.a_t_max_m_s2,
         a_di_m_s2=lim.a_di_m_s2,
+        tau_heading_s=lim.tau_heading_s,
+        tau_speed_s=lim.tau_speed_s,
     )
 
 

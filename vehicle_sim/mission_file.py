@@ -115,6 +115,8 @@ class LimitsSpec:
     v_max_m_s: float = 7.0
     a_t_max_m_s2: float = 5.0
     w_max_rad_s: float | None = None
+    heading_tau_s: float = 0.05  # the simulated autopilot's heading / speed holds
+    speed_tau_s: float = 0.05
 
 
 @dataclass(frozen=True, slots=True)
@@ -288,6 +290,8 @@ def parse_sim_mission(
         v_max_m_s=r.number(lm, "v_max_m_s", "limits", d.v_max_m_s, positive=True),
         a_t_max_m_s2=r.number(lm, "a_t_max_m_s2", "limits", d.a_t_max_m_s2, positive=True),
         w_max_rad_s=None if w_max is None else r.number(lm, "w_max_rad_s", "limits", positive=True),
+        heading_tau_s=r.number(lm, "heading_tau_s", "limits", d.heading_tau_s, positive=True),
+        speed_tau_s=r.number(lm, "speed_tau_s", "limits", d.speed_tau_s, positive=True),
     )
     if not limits.v_min_m_s < limits.v_max_m_s:
         raise r.fail("limits.v_min_m_s", "a value below limits.v_max_m_s")

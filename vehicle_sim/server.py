@@ -111,6 +111,8 @@ def airframe_limits(lim: LimitsSpec) -> AirframeLimits:
         r_min_m=lim.r_min_m,
         n_max_m_s2=n_max,
         a_t_max_m_s2=lim.a_t_max_m_s2,
+        tau_heading_s=lim.heading_tau_s,
+        tau_speed_s=lim.speed_tau_s,
     )
 
 

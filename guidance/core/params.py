@@ -46,6 +46,11 @@ class Limits:
     w_max_rad_s: float = math.sqrt(0.5 * 10.0 * G0) / 0.5  # v_max / R_min = 14 rad/s
     a_t_max_m_s2: float = 5.0  # |n_v| bound
     a_di_m_s2: float = 20.0  # |u| bound of the DI plant
+    # the autopilot's response to a heading / speed setpoint, as a first-order lag (its time
+    # constant): what the law's setpoint lead and the prediction of each sample across its
+    # age assume (kinematics); the bundled simulator's airframe flies it
+    tau_heading_s: float = 0.05
+    tau_speed_s: float = 0.05
 
     def __post_init__(self) -> None:
         for name in ("r_min_m", "n_max_m_s2", "v_min_m_s", "v_max_m_s", "w_max_rad_s"):
@@ -56,7 +61,7 @@ class Limits:
             raise ValueError(
                 f"Limits: v_min_m_s ({self.v_min_m_s}) must be below v_max_m_s ({self.v_max_m_s})"
             )
-        for name in ("a_t_max_m_s2", "a_di_m_s2"):
+        for name in ("a_t_max_m_s2", "a_di_m_s2", "tau_heading_s", "tau_speed_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"Limits.{name} must be finite and > 0, got {value!r}")

@@ -11,6 +11,8 @@ the outcome of a paper mission must not depend on centimetre-level noise. The wi
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 from paper_flights import LTM_CASES, NOISE_SETTINGS, acceptance_failures, fly_noisy
@@ -168,3 +170,50 @@ def test_s1_takes_a_round_trip_of_several_ticks_predicted_through_the_setpoints(
         assert not acceptance_failures("S1", run), (seed, acceptance_failures("S1", run))
         arrival = list(run.metrics["arrival_s"].values())
         assert all(t is not None and t < 12.0 for t in arrival), (seed, arrival)
+
+
+def test_an_autopilot_slower_than_the_model_must_be_told_in_the_mission(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # the aircraft's heading and speed holds six times slower (0.3 s) than the bundled
+    # simulator's (0.05 s), two ticks of age, the wire, a tenth of the setpoints lost: with
+    # the mission's limits.heading_tau_s / speed_tau_s saying so, the law's setpoint lead and
+    # the prediction through the setpoints model it and S1 flies in; left at the default,
+    # aircraft are still out at 15 s (seeds 0-2 all: bench/RESULTS.md 2026-12-13)
+    import dataclasses
+
+    from paper_flights import MISSIONS, Run
+
+    import guidance.simulate as offline
+    from guidance.metrics import compute_metrics
+    from guidance.mission import load_mission
+
+    plant_tau = 0.3
+    steps, step = offline.fw_steps, offline.fw_step
+
+    def slow(af: Any) -> Any:
+        return dataclasses.replace(af, tau_heading_s=plant_tau, tau_speed_s=plant_tau)
+
+    monkeypatch.setattr(
+        offline, "fw_steps", lambda p, h, v, a, af, dt, n, active=None: steps(
+            p, h, v, a, slow(af), dt, n, active=active
+        )
+    )  # fmt: skip
+    monkeypatch.setattr(
+        offline, "fw_step", lambda p, h, v, a, af, dt, active=None: step(
+            p, h, v, a, slow(af), dt, active=active
+        )
+    )  # fmt: skip
+    m = load_mission(MISSIONS / "paper-fig8-obstacles.yaml")
+    setting = {**NOISE_SETTINGS["lossy"], "obs_delay_ticks": 2}
+    runs = {}
+    for told in (True, False):
+        sc = m.to_scenario()
+        if told:
+            lim = dataclasses.replace(sc.limits, tau_heading_s=plant_tau, tau_speed_s=plant_tau)
+            sc = dataclasses.replace(sc, limits=lim)
+        traj = offline.simulate(sc, seed=0, **setting)
+        runs[told] = Run(sc, traj, compute_metrics(sc, traj, obstacle_ids=m.obstacle_ids()))
+    assert not acceptance_failures("S1", runs[True]), acceptance_failures("S1", runs[True])
+    assert max(runs[True].metrics["arrival_s"].values()) < 12.0
+    assert any("arrivals after" in f for f in acceptance_failures("S1", runs[False]))

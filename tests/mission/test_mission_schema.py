@@ -98,6 +98,7 @@ def test_out_of_range_system_id(tmp_path: Path) -> None:
         ("control_rate_hz: 20", "control_rate_hz: 0", "control_rate_hz"),
         ("radius: 1.0}", "radius: .nan}", "obstacles[0].radius"),
         ("v_min_m_s: 1.0", "v_min_m_s: 8.0", "limits.v_min_m_s"),
+        ("a_t_max_m_s2: 5.0", "a_t_max_m_s2: 5.0\n  speed_tau_s: -0.1", "limits.speed_tau_s"),
         ("physics_dt_s: 0.01", "physics_dt_s: 0.1", "sim.physics_dt_s"),
         (
             "heading_deg: 45.0, speed_m_s: 2.5}\n  #",
@@ -316,6 +317,32 @@ def test_reference_mission_loads_with_defaults_for_optional_sections() -> None:
     assert m.sim.telemetry_rate_hz == 50.0 and m.sim.range_sensor.enabled is False
     assert m.aircraft_by_id("uav5").connection.port == 14544
     assert m.obstacle_ids() == ["o1", "o2", "o3"]
+
+
+def test_the_autopilot_response_reaches_the_law_the_prediction_and_the_airframe(
+    tmp_path: Path,
+) -> None:
+    # limits.heading_tau_s / speed_tau_s: what the law's setpoint lead and the prediction of
+    # each sample assume, offline and in the service, and what the offline airframe flies
+    from guidance.service import Law, ServiceConfig
+    from guidance.simulate import airframe_limits, make_law
+
+    path = variant(
+        tmp_path, "a_t_max_m_s2: 5.0", "a_t_max_m_s2: 5.0\n  heading_tau_s: 0.3\n  speed_tau_s: 0.4"
+    )
+    m = load_mission(path)
+    sc = m.to_scenario()
+    assert (sc.limits.tau_heading_s, sc.limits.tau_speed_s) == (0.3, 0.4)
+    af = airframe_limits(sc)
+    assert (af.tau_heading_s, af.tau_speed_s) == (0.3, 0.4)
+    law = make_law(sc)
+    assert (law.tau_heading_s, law.tau_speed_s) == (0.3, 0.4)
+    cfg = ServiceConfig.from_mission(m)
+    online = Law(cfg, cfg.scenario.formation, sc.start.q, 0.0).impl
+    assert (online.tau_heading_s, online.tau_speed_s) == (0.3, 0.4)
+    # the default: the bundled simulator's airframe
+    default = load_mission(REFERENCE).to_scenario().limits
+    assert (default.tau_heading_s, default.tau_speed_s) == (0.05, 0.05)
 
 
 def test_to_scenario_converts_headings_limits_and_graph() -> None:

@@ -13,6 +13,7 @@ from vehicle_sim.collisions import ContactChecker
 from vehicle_sim.faults import FaultInjector, LinkFaults
 from vehicle_sim.mission_file import SimConfigError, load_sim_mission, parse_sim_url
 from vehicle_sim.sensors import SECTORS, encode_cm, ray_distances
+from vehicle_sim.server import SimServer
 from vehicle_sim.world import ObstacleField, contacts
 
 
@@ -72,6 +73,22 @@ def test_reference_mission_reads(tmp_path: Path) -> None:
     assert len(m.all_obstacles()) == 3
 
 
+def test_the_airframe_flies_the_mission_s_autopilot_response(tmp_path: Path) -> None:
+    # limits.heading_tau_s / speed_tau_s: the simulated autopilot's heading and speed holds
+    # (the same keys the guidance service models them by); default the bundled airframe's
+    text = Path("missions/paper-fig8-obstacles.yaml").read_text()
+    p = tmp_path / "slow.yaml"
+    p.write_text(
+        text.replace(
+            "a_t_max_m_s2: 5.0", "a_t_max_m_s2: 5.0\n  heading_tau_s: 0.3\n  speed_tau_s: 0.4"
+        )
+    )
+    af = SimServer(load_sim_mission(p)).limits  # what its world steps the aircraft with
+    assert (af.tau_heading_s, af.tau_speed_s) == (0.3, 0.4)
+    base = SimServer(load_sim_mission("missions/paper-fig8-obstacles.yaml")).limits
+    assert (base.tau_heading_s, base.tau_speed_s) == (0.05, 0.05)
+
+
 @pytest.mark.parametrize(
     ("edit", "field"),
     [
@@ -81,6 +98,10 @@ def test_reference_mission_reads(tmp_path: Path) -> None:
             "aircraft[1].url",
         ),
         (lambda t: t.replace("radius: 1.2}", "radius: -1}"), "obstacles[2].radius"),
+        (
+            lambda t: t.replace("a_t_max_m_s2: 5.0", "a_t_max_m_s2: 5.0\n  heading_tau_s: 0"),
+            "limits.heading_tau_s",
+        ),
         (lambda t: t.replace("physics_dt_s: 0.01", "physics_dt_s: fast"), "sim.physics_dt_s"),
         (lambda t: t.replace("    uav5: {x: 0.0", "    uav9: {x: 0.0"), "sim.start.uav9"),
         (lambda t: t.replace("autopilot: px4}", "autopilot: inav}", 1), "aircraft[0].autopilot"),
