@@ -60,6 +60,9 @@ limits:                          # the airframe's own (eqs 18-19), in m, m/s, g
   n_max_g: 1.2
   r_min_m: 41.1                  # v_max^2 / n_max
   a_t_max_m_s2: 3.0
+  # heading_tau_s / speed_tau_s (default 0.05 s, the bundled simulator's airframe): set them
+  # to your autopilot's response (63 % of a small heading / airspeed step) before flying it
+  # on one; the law's setpoint lead and its prediction across the link's latency model it
 
 params: {}                       # LawParams overrides, in this file's units (not scaled)
 
