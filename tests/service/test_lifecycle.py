@@ -218,23 +218,31 @@ def test_fleet_is_handed_back_at_a_moment_no_two_aircraft_are_about_to_meet() ->
     assert fleet.svc._hand_back_now("arrived", end_t=10.0)
 
 
+def _turning_fleet() -> tuple[FormationService, float, tuple[float, float]]:
+    """Five aircraft with samples of the same left turn at 2 rad/s, 3 m/s (the last at
+    course 0.2 rad), a 0.2 s round trip as over the lossy links: the service, the wall time
+    of its tick and where the last sample was (x, y)."""
+    fleet = FakeFleet()
+    svc = fleet.svc
+    for s in svc.slots:
+        s.rtt_s = 0.2  # vehicle seconds
+    x = y = 0.0
+    for j in range(5):
+        c = 0.05 * j
+        for k in range(5):
+            fleet.position(k, 2000 + 25 * j, x, y, 3.0 * math.cos(c), 3.0 * math.sin(c))
+        last = (x, y)
+        x, y = x + 0.075 * math.cos(c), y + 0.075 * math.sin(c)
+    svc.tick_no = 7
+    return svc, time.monotonic(), last
+
+
 def test_a_sample_is_predicted_along_its_turn_but_not_past_the_heading_last_sent() -> None:
     """The sample's age plus the round trip is predicted along its arc (constant course
     rate), up to the heading the aircraft was sent the tick before, where its inner loop
     stops turning: across 0.1-0.2 s of latency an aircraft reversing its turn was predicted
     40-70 deg off, and the law's answer flew it into a limit cycle (S1, lossy links)."""
-    fleet = FakeFleet()
-    svc = fleet.svc
-    for s in svc.slots:
-        s.rtt_s = 0.2  # vehicle seconds, as over the lossy links
-    x = y = 0.0
-    for j in range(5):  # every aircraft turning left at 2 rad/s, 3 m/s
-        c = 0.05 * j
-        for k in range(5):
-            fleet.position(k, 2000 + 25 * j, x, y, 3.0 * math.cos(c), 3.0 * math.sin(c))
-        x, y = x + 0.075 * math.cos(c), y + 0.075 * math.sin(c)
-    wall = time.monotonic()
-    svc.tick_no = 7
+    svc, wall, _ = _turning_fleet()
     _, psi_free, _, ok = svc._fleet_arrays(wall, count=False)
     assert ok.all()
     last = 0.05 * 4
@@ -262,18 +270,7 @@ def test_a_sample_is_predicted_through_the_setpoints_sent_since_it() -> None:
     for an aircraft with a tick not sent to it, and for all once the log no longer reaches
     back to the sample (S1 over MAVLink: in by 11 s at 150 ms each way, where on the arc
     most flights ran to their duration from 100 ms)."""
-    fleet = FakeFleet()
-    svc = fleet.svc
-    for s in svc.slots:
-        s.rtt_s = 0.2
-    x = y = 0.0
-    for j in range(5):  # turning left at 2 rad/s, 3 m/s, the last sample at course 0.2 rad
-        c = 0.05 * j
-        for k in range(5):
-            fleet.position(k, 2000 + 25 * j, x, y, 3.0 * math.cos(c), 3.0 * math.sin(c))
-        x, y = x + 0.075 * math.cos(c), y + 0.075 * math.sin(c)
-    wall = time.monotonic()
-    svc.tick_no = 7
+    svc, wall, (last_x, last_y) = _turning_fleet()
     q_arc, psi_arc, _, _ = svc._fleet_arrays(wall, count=False)  # nothing logged: the arc
     heading = np.full(5, 0.2 - 0.5)
     heading[3] = 0.2  # aircraft 3: its course held
@@ -291,7 +288,6 @@ def test_a_sample_is_predicted_through_the_setpoints_sent_since_it() -> None:
     assert float(psi[3]) == pytest.approx(0.2, abs=0.01)
     # aircraft 3 straight on at 3 m/s over the age (the 0.2 s round trip and the time since
     # receipt), from its last sample
-    last_x, last_y = x - 0.075 * math.cos(0.2), y - 0.075 * math.sin(0.2)
     dx, dy = float(q[3, 0]) - last_x, float(q[3, 1]) - last_y
     assert 0.6 <= math.hypot(dx, dy) < 0.7 and math.atan2(dy, dx) == pytest.approx(0.2, abs=0.02)
     assert float(psi[4]) == pytest.approx(float(psi_arc[4]), abs=1e-9)
