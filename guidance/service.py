@@ -218,9 +218,9 @@ class Slot:
 
 # a tick this late (wall s) first lets the loop read what arrived during the stall
 LATE_YIELD_S = 0.02
-# a sample is predicted across its age and the round trip up to this long (vehicle s): the
-# link's latency each way the flights take is about a third of it (S1 over MAVLink with 10 %
-# loss: in at 200 ms each way, contacts at 300 ms, bench/RESULTS.md 2026-12-13)
+# a sample is predicted across its age and the round trip up to this long (vehicle s). S1 over
+# MAVLink with 10 % loss: at 0.5 s, 300 ms each way had a contact in 1 of 3 PX4 runs; at 1 s,
+# 100-400 ms each way flew in in 39 of 40 runs (bench/RESULTS.md, 2026-12-13)
 PREDICT_MAX_S = 1.0
 # the fleet is handed back at a moment no two aircraft are about to meet (over this look-ahead,
 # vehicle s; `_clear_to_hand_back`), station keeping until then, at most HANDBACK_WAIT_S longer
@@ -382,8 +382,8 @@ class FormationService:
         self._wire_t: float | None = None  # when the last tick's last setpoint went out
         # (tick, heading per aircraft, NaN where none) of the last setpoints sent, if any
         self._sent: tuple[int, FloatArray] | None = None
-        # (wall, heading, speed per aircraft, NaN where none) of the setpoints sent over the
-        # last half second and more: what each sample is predicted through (_fleet_arrays)
+        # (wall, heading, speed per aircraft, NaN where none) of the setpoints of the ticks
+        # over the last PREDICT_MAX_S and more: what each sample is predicted through
         self._sent_log: deque[tuple[float, FloatArray, FloatArray]] = deque()
         self._stop = asyncio.Event()
         self._stop_reason = "stopped"
@@ -1206,7 +1206,6 @@ class FormationService:
                     log.warning("%s: setpoint not sent: %s", s.cfg.id, exc)
                     heading[i] = speed[i] = np.nan
             self._sent = (self.tick_no, heading.copy())  # NaN: no setpoint (predict_on_arc)
-            self._log_sent(wall, heading, speed)
             # tick-to-wire ends here: the records and the observers' snapshot come after the
             # setpoints and are not part of it (they were, by a few hundred us at 100 aircraft
             # with an MQTT observer, charged to the bridge in bench_mqtt)
@@ -1227,6 +1226,9 @@ class FormationService:
                         s.final_task = asyncio.create_task(
                             self._final_action_ok(s, c), name=f"arrived-{s.cfg.id}"
                         )
+        # a tick that sent nothing (paused: every aircraft loitering) is logged as such, so
+        # that after it no sample is flown through the last setpoints sent before it
+        self._log_sent(wall, heading, speed)
         self._contact_events(q, ok)
         self._record(q, psi, v, heading, speed)
         self._publish(q, psi, v)

@@ -52,6 +52,14 @@ class FakeFleet:
             proxy = VehicleProxy(Wire(), a.system_id)  # type: ignore[arg-type]
             self.svc.slots.append(Slot(k, a, proxy, phase=phase))
 
+    def heartbeat(self, k: int) -> None:
+        """A PX4 fixed-wing heartbeat of aircraft k, in OFFBOARD."""
+        msg = mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_PX4, 129, 6 << 16, 4, 3
+        )
+        (m,) = self.dec.parse_buffer(msg.pack(self.enc))
+        self.handlers[k](m)
+
     def position(
         self, k: int, tb: int, x: float, y: float, ve: float = 0.0, vn: float = 2.5
     ) -> None:
@@ -298,6 +306,31 @@ def test_a_sample_is_predicted_through_the_setpoints_sent_since_it() -> None:
     svc._log_sent(wall - 0.05, heading, speed)
     _, psi, _, _ = svc._fleet_arrays(wall, count=False)
     assert psi == pytest.approx(psi_arc, abs=1e-9)
+
+
+def test_a_tick_that_sends_nothing_ends_what_the_samples_are_flown_through() -> None:
+    """The log of setpoints sent has an entry per tick of the law, NaN where an aircraft was
+    sent none: paused (every aircraft loitering), no sample is flown on through the last
+    setpoints sent before the pause."""
+    fleet = FakeFleet()
+    svc = fleet.svc
+    start = svc.scenario.start.q
+    for k in range(len(svc.slots)):
+        fleet.heartbeat(k)
+        for tb in (2000, 2025, 2050):
+            fleet.position(
+                k, tb, float(start[k, 0]), float(start[k, 1]) + 0.0625 * (tb - 2000) / 25
+            )
+    wall = time.monotonic()
+    svc._tick(wall)  # the law starts, and sends every aircraft its setpoint
+    assert svc.law is not None and len(svc._sent_log) == 1
+    sent_at, heading, speed = svc._sent_log[-1]
+    assert sent_at == wall and np.isfinite(heading).all() and np.isfinite(speed).all()
+    svc._paused = True
+    for s in svc.slots:
+        svc._set_phase(s, Phase.PAUSED)
+    svc._tick(wall + 0.05)
+    assert len(svc._sent_log) == 2 and np.isnan(svc._sent_log[-1][1]).all()
 
 
 def test_a_new_target_while_station_keeping_sends_the_fleet_on() -> None:
