@@ -28,7 +28,6 @@ import argparse
 import asyncio
 import datetime as dt
 import json
-import math
 import os
 import shlex
 import shutil
@@ -93,9 +92,10 @@ async def fly_lossy(
         out["collision"] = f"{m['contacts']} {f.sim_collisions}"
     if in_by_s is None and m["min_clearance_m"] < prm.m_s_m:
         out["c_min"] = f"{m['min_clearance_m']:.3f}"
-    late = {a: t for a, t in m["arrival_s"].items() if t is None or t >= (in_by_s or math.inf)}
-    if in_by_s is not None and late:
-        out["late"] = str(late)
+    if in_by_s is not None:
+        late = {a: t for a, t in m["arrival_s"].items() if t is None or t >= in_by_s}
+        if late:
+            out["late"] = str(late)
     if m["min_separation_m"] < prm.d_coll_u_m:
         out["s_min"] = f"{m['min_separation_m']:.3f}"
     phases = {p.value for p in f.result.phases.values()}

@@ -40,8 +40,7 @@ from numpy.typing import NDArray
 from guidance.core import separation as sep
 from guidance.core.formation_law import GuidanceLaw, promote_leader
 from guidance.core.kinematics import (
-    predict_on_arc,
-    predict_through_setpoints,
+    predict_sample,
     turn_rate_limit,
     velocity,
 )
@@ -968,13 +967,6 @@ class FormationService:
         log_ = self._sent_log
         effect = np.array([-scale * (wall - w_j) for w_j, _, _ in log_])
         sc = self.scenario
-        q_t, psi_t, v_t, known = predict_through_setpoints(
-            q0, psi, v, age, effect,
-            np.array([h for _, h, _ in log_]).reshape(-1, n),
-            np.array([sp for _, _, sp in log_]).reshape(-1, n),
-            sc.limits, sc.limits.tau_heading_s, sc.limits.tau_speed_s,
-            self.config.inner_dt_s if self.config.inner_dt_s is not None else sc.physics_dt_s,
-        )  # fmt: skip
         # where they are not all known (the first ticks, an aircraft just back under the
         # law): along the arc the aircraft is turning on (constant course rate w over the
         # age; a turning neighbour predicted straight ahead was off by metres and degrees at
@@ -983,10 +975,14 @@ class FormationService:
         # loop stops turning (kinematics.predict_on_arc)
         last = self._sent
         sent = last[1] if last is not None and last[0] == self.tick_no - 1 else None
-        q_a, psi_a = predict_on_arc(q0, psi, v, w, age, sent)
-        q = np.where(known[:, None], q_t, q_a)
-        psi = np.where(known, psi_t, psi_a)
-        v = np.where(known, v_t, v)
+        q, psi, v = predict_sample(
+            q0, psi, v, w, age, effect,
+            np.array([h for _, h, _ in log_]).reshape(-1, n),
+            np.array([sp for _, _, sp in log_]).reshape(-1, n),
+            sc.limits, sc.limits.tau_heading_s, sc.limits.tau_speed_s,
+            self.config.inner_dt_s if self.config.inner_dt_s is not None else sc.physics_dt_s,
+            sent,
+        )  # fmt: skip
         q[~ok] = 0.0
         return q, psi, v, ok
 

@@ -18,7 +18,7 @@ from guidance.core.kinematics import (
     FloatArray,
     Setpoint,
     predict_on_arc,
-    predict_through_setpoints,
+    predict_sample,
 )
 from guidance.core.params import Plant
 from guidance.core.scenario import Scenario
@@ -267,19 +267,14 @@ def simulate(
                 # as the service: through the setpoints sent since the sample, where all
                 # are known; on the arc otherwise (the first ticks)
                 del sent_log[: -obs_delay_ticks - 1]
-                ages = np.full(n, age)
-                p_q, p_psi, p_v, known = predict_through_setpoints(
-                    seen, seen_psi, seen_v, ages,
+                seen, seen_psi, seen_v = predict_sample(
+                    seen, seen_psi, seen_v, rate, np.full(n, age),
                     np.array([(j - k) * control_dt for j, _, _ in sent_log]),
                     np.array([h for _, h, _ in sent_log]).reshape(-1, n),
                     np.array([sp for _, _, sp in sent_log]).reshape(-1, n),
                     scenario.limits, af.tau_heading_s, af.tau_speed_s, dt,
+                    None if out is None else out.setpoint.heading_rad,
                 )  # fmt: skip
-                sent = out.setpoint.heading_rad if out is not None else None
-                a_q, a_psi = predict_on_arc(seen, seen_psi, seen_v, rate, age, sent)
-                seen = np.where(known[:, None], p_q, a_q)
-                seen_psi = np.where(known, p_psi, a_psi)
-                seen_v = np.where(known, p_v, seen_v)
         if position_noise_m > 0.0:
             seen = seen + rng.normal(0.0, position_noise_m, size=seen.shape)
         if heading_noise_rad > 0.0:

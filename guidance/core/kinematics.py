@@ -148,6 +148,37 @@ def predict_through_setpoints(
     return q_out, psi_out, v_out, covered
 
 
+def predict_sample(
+    q: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    rate: FloatArray,
+    age_s: FloatArray,
+    effect_s: FloatArray,
+    heading: FloatArray,
+    speed: FloatArray,
+    limits: Limits,
+    tau_heading_s: float,
+    tau_speed_s: float,
+    dt_s: float,
+    toward: FloatArray | None = None,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """q, psi, v of each sample predicted age_s ahead: through the setpoints sent since it
+    (predict_through_setpoints) where they are all known; elsewhere (the first ticks, an
+    aircraft just back under the law) on the arc of its course rate, not past the heading
+    `toward` last sent (predict_on_arc), its speed as sampled."""
+    q_p, psi_p, v_p, known = predict_through_setpoints(
+        q, psi, v, age_s, effect_s, heading, speed, limits, tau_heading_s, tau_speed_s, dt_s
+    )
+    if not known.all():
+        arc = ~known
+        age = np.asarray(age_s, dtype=np.float64).reshape(psi.shape[0])
+        q_p[arc], psi_p[arc] = predict_on_arc(
+            q[arc], psi[arc], v[arc], rate[arc], age[arc], None if toward is None else toward[arc]
+        )
+    return q_p, psi_p, v_p
+
+
 def h_matrix(psi: FloatArray, v: FloatArray) -> FloatArray:
     """Eqs 14-15: H = [[cos psi, -v sin psi], [sin psi, v cos psi]], shape (N, 2, 2)."""
     c, s = np.cos(psi), np.sin(psi)
