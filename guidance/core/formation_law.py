@@ -32,6 +32,9 @@ Where this departs from or extends the spec (each found by a failing case, see c
   while the same obstacle bounds it (formation_law._hold_passage);
 - E1 keeps its latched side when the flip would need a turn whose minimum-radius circle cuts a
   limit circle (`e1_keep_side`; looks for the side in the +-pi view first);
+- E1 keeps a held gap one of whose walls has left the +-pi/2 view (it then shows as the open
+  sector beyond the other wall) while the aircraft is short of it and it is still admissible
+  (`e1_gap_out_of_view`, keep_gap_out_of_view);
 - E4 predictive inter-aircraft separation (guidance/core/separation.py; `sep_*` parameters):
   closest point of approach within a horizon, shared by transmission P_f between two
   aircraft under control, all of it for the one meeting an arrived aircraft; once the
@@ -1084,6 +1087,92 @@ def _coast_rows(
             pick[i] = (held[i][0], held[i][1], held[i][2])
 
 
+def keep_gap_out_of_view(
+    pick: IntArray,
+    held: IntArray,
+    going_on: BoolArray,
+    q: FloatArray,
+    v: FloatArray,
+    psi_ref: FloatArray,
+    centre: FloatArray,
+    d_lim: FloatArray,
+    r_av: FloatArray,
+    prm: LawParams,
+    limits: Limits,
+    fixed_wing: bool,
+    into: tuple[IntArray, FloatArray, IntArray, FloatArray, FloatArray],
+) -> tuple[IntArray, bool]:
+    """E1 robustness extension (departure from the spec): a held gap whose wall left the view.
+
+    E1's cones are clipped to psi_ref +- pi/2. An aircraft short of a gap whose axis lies
+    far off its goal's bearing sees one wall leave that view as it nears the gap; the gap
+    sector is then no longer bounded by that wall, and shows as the open sector beyond the
+    other wall: the same way through, but another passage to `_hold_passage`, with the
+    open sector's sub-goal round the wall and without the walls' projection of
+    `obstacle_repulsion`. Seen in S6 under the wire's noise: uav3, pushed back from row 1's
+    left gap into the pocket south of o2, took the o2-o6 gap, 75 deg off its goal's
+    bearing; in its mouth o6 left the view, o2's full push turned it back, and it circled
+    in the pocket for the rest of its LM escape, flipping between the two names of one
+    passage (seeds 232 and 1139 of 2000: in at 22.7 and 19.3 s; 10.1 s and in time kept).
+    It acts in the plain S6 too: the leader and uav4 keep the o2-o4 gap of row 2 for their
+    last 7 ticks short of its line (o2 behind them), uav2 the o3-o5 gap (clearance 0.62 m
+    before, 0.65 m after; arrivals within 0.1 s).
+    So an aircraft whose episode goes on, that held the gap (a, b) last tick and now picks
+    the open sector bounded by a or b, keeps the gap when the other wall's cone lies
+    wholly outside the view, the gap is still admissible (Algorithm 2 from where it is)
+    and it is short of the gap's line: the sub-goal M + (m_s + m_a) n on the goal's side
+    (as avoidance_strategy.candidates), the bounds and the identity, written into `into`
+    as follow_passages does. Returns the picks and whether any aircraft was kept.
+    Frozen aircraft appended to the tick's obstacles (indices beyond `centre`) are not kept.
+    """
+    if not prm.e1_gap_out_of_view:
+        return pick, False
+    k = centre.shape[0]
+    rows = _nz(
+        going_on
+        & (held[:, 0] == avs.KIND_GAP)
+        & (held[:, 1] >= 0)
+        & (held[:, 1] < k)
+        & (held[:, 2] >= 0)
+        & (held[:, 2] < k)
+        & (pick[:, 0] == avs.KIND_OPEN)
+        & ((pick[:, 2] == held[:, 1]) | (pick[:, 2] == held[:, 2]))
+    )
+    if not rows.size:
+        return pick, False
+    a, b = held[rows, 1], held[rows, 2]
+    other = np.where(pick[rows, 2] == a, b, a)
+    to_o = centre[other] - q[rows]
+    z = np.sqrt(np.sum(to_o * to_o, axis=1))
+    rel = np.abs(wrap(np.arctan2(to_o[:, 1], to_o[:, 0]) - psi_ref[rows]))
+    half = np.arcsin(np.minimum(r_av[other] / np.maximum(z, 1e-12), 1.0))
+    ok, gap = avs.gap_admissible(q[rows], a, b, centre, d_lim, limits.r_min_m, prm.l_b_m)
+    pr = psi_ref[rows]
+    toward = gap.normal[:, 0] * np.cos(pr) + gap.normal[:, 1] * np.sin(pr) >= 0.0
+    n_goal = gap.normal * np.where(toward, 1.0, -1.0)[:, None]
+    short = np.sum(n_goal * (q[rows] - gap.mid), axis=1) <= 0.0
+    keep = ok & short & (rel - half >= 0.5 * math.pi)
+    if not np.count_nonzero(keep):
+        return pick, False
+    _, subgoal, gap_bounds, q_nav, p_nav = into
+    kept = rows[keep]
+    sub = gap.mid[keep] + (prm.m_s_m + prm.m_a_m) * n_goal[keep]
+    subgoal[kept] = sub
+    q_nav[kept] = sub
+    gap_bounds[kept, 0] = a[keep]
+    gap_bounds[kept, 1] = b[keep]
+    if fixed_wing:  # as follow_passages
+        to_s = sub - q[kept]
+        ds = np.maximum(np.sqrt(np.sum(to_s * to_s, axis=1)), 1e-9)
+        sp = np.minimum(np.maximum(v[kept], limits.v_min_m_s), prm.v_ref_m_s)
+        p_nav[kept] = (sp / ds)[:, None] * to_s
+    else:
+        p_nav[kept] = 0.0
+    pick = pick.copy()
+    pick[kept] = held[kept]
+    return pick, True
+
+
 class GuidanceLaw:
     """Eq 20 with the LTM weights (eqs 1-10), Alg. 1 and E1-E3, over N aircraft (pure)."""
 
@@ -1540,6 +1629,11 @@ class GuidanceLaw:
                         q, psi, psi_ref, v, episode, side, going_on, state.e1_pick, e_pairs,
                         e_centre, e_dlim, e_rav, into, coasting,
                     )  # fmt: skip
+                e1_pick, kept = keep_gap_out_of_view(
+                    e1_pick, state.e1_pick, going_on, q, v, psi_ref, centre, d_lim, r_av,
+                    prm, lim, self.plant == Plant.FW, into,
+                )  # fmt: skip
+                any_gap = any_gap or kept
 
         # u_alpha: consensus with the graph (eq 20, D2-D4, D19)
         deg = self._deg_memo  # the adjacency's row sums, made again when it is re-formed

@@ -160,6 +160,10 @@ class LawParams:
     # E1 refinement (extension, ltm-apf only): a gap whose sector contains the reference
     # bearing counts as on the latched side (avoidance_strategy.passage_side)
     e1_gap_ahead: bool = True
+    # E1 refinement (extension, ltm-apf only): a held gap one of whose walls has left the
+    # +-pi/2 view stays the passage while the aircraft is short of it
+    # (formation_law.keep_gap_out_of_view)
+    e1_gap_out_of_view: bool = True
     # E7 (extension beyond the paper and the spec, off by default; GuidanceLaw keep_arrived,
     # the service's station keeping, in moving navigation): with keep_orbit_r_m > 0, once
     # the navigation point has stopped at the target and every active aircraft has arrived

@@ -77,6 +77,7 @@ DIMENSIONS: dict[str, tuple[int, int]] = {
     "e1_keep_side": (0, 0),
     "guard_react_s": (0, 1),
     "e1_gap_ahead": (0, 0),
+    "e1_gap_out_of_view": (0, 0),
     "keep_orbit_r_m": (1, 0),
     "keep_orbit_v_m_s": (1, -1),
     "keep_orbit_wait_s": (0, 1),

@@ -227,3 +227,27 @@ def test_an_autopilot_slower_than_the_model_must_be_told_in_the_mission(
     assert not acceptance_failures("S1", runs[True]), acceptance_failures("S1", runs[True])
     assert max(runs[True].metrics["arrival_s"].values()) < 12.0
     assert any("arrivals after" in f for f in acceptance_failures("S1", runs[False]))
+
+
+def test_s6_s_pocket_gap_that_leaves_the_view_is_flown_through() -> None:
+    # seed 232 of `wirek` (the wire's noise, station keeping): uav3, pushed back from row
+    # 1's left gap by the leader, takes the o2-o6 gap from the pocket south of o2; in its
+    # mouth o6 leaves E1's +-90 deg view, the gap shows as the open sector beyond o2, and
+    # without the refinement (formation_law.keep_gap_out_of_view) o2's full push turns it
+    # back: it circled in the pocket until 22.7 s. Kept, it is through and in by 15 s.
+    _, mission, plant, nav = next(c for c in LTM_CASES if c[0] == "S6")
+    kept = fly_noisy(mission, plant, nav, 232, **NOISE_SETTINGS["wirek"])
+    bare = fly_noisy(
+        mission, plant, nav, 232, law={"e1_gap_out_of_view": False}, **NOISE_SETTINGS["wirek"]
+    )
+    assert not acceptance_failures("S6", kept), acceptance_failures("S6", kept)
+    late = bare.metrics["arrival_s"]["uav3"]
+    assert late is None or late > 18.0, late
+
+    # time in the pocket (x < 3.6 m, 3.8 < y < 7 m, south-west of row 1's left gap)
+    def pocket_s(run: Any) -> float:
+        x, y = run.trajectory.q[:, 2, 0], run.trajectory.q[:, 2, 1]
+        inside = (x < 3.6) & (y > 3.8) & (y < 7.0)
+        return float(np.count_nonzero(inside) * np.median(np.diff(run.trajectory.t)))
+
+    assert pocket_s(bare) > pocket_s(kept) + 8.0, (pocket_s(bare), pocket_s(kept))  # 17.6, 5.8

@@ -430,6 +430,72 @@ def test_a_held_gap_is_not_given_up_to_fly_round_one_of_its_own_walls(fleet_path
     assert _hold(rows(2), 1, -1, held)[0] == 1
 
 
+def _out_of_view(
+    q: tuple[float, float],
+    psi_ref_deg: float,
+    pick: list[int],
+    prm: LawParams | None = None,
+    going_on: bool = True,
+    d_lim_m: float = 0.95,
+) -> tuple[list[int], np.ndarray, list[int], np.ndarray, np.ndarray, bool]:
+    """keep_gap_out_of_view for one aircraft at q, 1 m/s, that held the gap (0, 1): walls
+    (0, 0) and (3, 0) of radius 0.7 (d_lim 0.95, r_av 1.2), g = 1.1 m, M = (1.5, 0)."""
+    centre = np.array([[0.0, 0.0], [3.0, 0.0]])
+    d_lim = np.full(2, d_lim_m)
+    into = (
+        np.zeros(1, dtype=np.intp), np.full((1, 2), np.nan), np.full((1, 2), -1, np.intp),
+        np.full((1, 2), 9.0), np.full((1, 2), 9.0),
+    )  # fmt: skip
+    out, kept = fl.keep_gap_out_of_view(
+        np.array([pick], dtype=np.intp), np.array([[avs.KIND_GAP, 0, 1]], dtype=np.intp),
+        np.array([going_on]), np.array([q]), np.ones(1), np.radians([psi_ref_deg]), centre,
+        d_lim, d_lim + 0.25, prm or LawParams(), Limits(), True, into,
+    )  # fmt: skip
+    _, subgoal, bounds, q_nav, p_nav = into
+    return out[0].tolist(), subgoal[0], bounds[0].tolist(), q_nav[0], p_nav[0], kept
+
+
+def test_a_held_gap_whose_wall_left_the_view_stays_the_passage_short_of_its_line() -> None:
+    # just short of the gap's line, the goal's bearing 10 deg: wall 0 (west, 159 deg off
+    # that bearing, its cone 52 deg wide each side) has left the +-90 deg view, so the gap
+    # shows as the open sector beyond wall 1; it stays the gap: its sub-goal M + 0.5 n on
+    # the goal's side, its walls as the bounds (their projection), p_nav toward the sub-goal
+    open_beyond_1 = [avs.KIND_OPEN, 1, 1]
+    pick, subgoal, bounds, q_nav, p_nav, kept = _out_of_view((1.5, -0.3), 10.0, open_beyond_1)
+    assert kept and pick == [avs.KIND_GAP, 0, 1] and bounds == [0, 1]
+    assert subgoal == pytest.approx([1.5, 0.5]) and q_nav == pytest.approx([1.5, 0.5])
+    assert p_nav == pytest.approx([0.0, 1.0])
+    # the open sector beyond wall 0 is the same passage too (wall 1 out of view, mirrored)
+    assert _out_of_view((1.5, -0.3), 170.0, [avs.KIND_OPEN, -1, 0])[0] == [avs.KIND_GAP, 0, 1]
+    # further back and off to the side, at 71 deg of incidence: Situation 1 (g > 2 R_min)
+    # admits it, so it is kept (a narrower gap is not, below)
+    assert _out_of_view((3.2, -0.6), 10.0, open_beyond_1)[5]
+
+
+@pytest.mark.parametrize(
+    ("why", "q", "psi_ref_deg", "pick", "kw"),
+    [
+        ("past its line", (1.5, 0.1), 10.0, [avs.KIND_OPEN, 1, 1], {}),
+        ("both walls in view (then it would show as the gap)", (1.5, -0.3), 60.0,
+         [avs.KIND_OPEN, 1, 1], {}),
+        ("an open sector beyond another obstacle", (1.5, -0.3), 10.0, [avs.KIND_OPEN, 1, 2], {}),
+        ("another gap", (1.5, -0.3), 10.0, [avs.KIND_GAP, 1, 2], {}),
+        ("the episode ended", (1.5, -0.3), 10.0, [avs.KIND_OPEN, 1, 1], {"going_on": False}),
+        ("inadmissible from here (Situation 2: a 0.4 m gap, 71 deg against 60)", (3.2, -0.6),
+         10.0, [avs.KIND_OPEN, 1, 1], {"d_lim_m": 1.3}),
+        ("the refinement off", (1.5, -0.3), 10.0, [avs.KIND_OPEN, 1, 1],
+         {"prm": LawParams(e1_gap_out_of_view=False)}),
+    ],
+)  # fmt: skip
+def test_a_held_gap_out_of_view_is_not_kept(
+    why: str, q: tuple[float, float], psi_ref_deg: float, pick: list[int], kw: dict
+) -> None:
+    got, subgoal, bounds, _, p_nav, kept = _out_of_view(q, psi_ref_deg, pick, **kw)
+    assert not kept, why
+    assert got == pick and bounds == [-1, -1] and np.isnan(subgoal).all()
+    assert p_nav.tolist() == [9.0, 9.0]
+
+
 @pytest.mark.parametrize("small", [True, False], ids=["lists", "arrays"])
 @pytest.mark.parametrize("field", ["one obstacle", "gap"])
 def test_a_coasting_aircraft_flies_on_through_its_held_gap_only(field: str, small: bool) -> None:
