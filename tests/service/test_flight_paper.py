@@ -120,7 +120,9 @@ def acceptance_misses(sid: str, flight: Any) -> dict[str, str]:
 # one recorded both were station keeping, and its replay shows E4's straight-line CPA,
 # between two aircraft circling their slots, turning the leader into uav1's circle; since
 # 2622916 E4 judges such a pair along their pursuit paths (tests/core/test_separation.py):
-# 349 of 350, one late (uav3, 22.7 s, the pocket orbit), no contact. A late
+# 349 of 350, one late (uav3, 22.7 s, the pocket orbit), no contact. Since E1 keeps a held
+# gap whose wall left its view (9f24cab: the longest pocket orbits), 209 of 210, one late
+# (uav3, 16.0 s, circling in front of row 1's left gap), no contact. A late
 # arrival is reported as an expected failure (XFAIL) after every other assertion has held;
 # a contact, or any other miss, fails the test.
 KNOWN_MISSES: dict[tuple[str, str], set[str]] = {("S6", "px4"): {"arrive_by"}}
