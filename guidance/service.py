@@ -979,7 +979,7 @@ class FormationService:
             q0, psi, v, w, age, effect,
             np.array([h for _, h, _ in log_]).reshape(-1, n),
             np.array([sp for _, _, sp in log_]).reshape(-1, n),
-            sc.limits, sc.limits.tau_heading_s, sc.limits.tau_speed_s,
+            sc.limits,
             self.config.inner_dt_s if self.config.inner_dt_s is not None else sc.physics_dt_s,
             sent,
         )  # fmt: skip

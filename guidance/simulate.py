@@ -272,7 +272,7 @@ def simulate(
                     np.array([(j - k) * control_dt for j, _, _ in sent_log]),
                     np.array([h for _, h, _ in sent_log]).reshape(-1, n),
                     np.array([sp for _, _, sp in sent_log]).reshape(-1, n),
-                    scenario.limits, af.tau_heading_s, af.tau_speed_s, dt,
+                    scenario.limits, dt,
                     None if out is None else out.setpoint.heading_rad,
                 )  # fmt: skip
         if position_noise_m > 0.0:

@@ -78,8 +78,6 @@ def predict_through_setpoints(
     heading: FloatArray,
     speed: FloatArray,
     limits: Limits,
-    tau_heading_s: float,
-    tau_speed_s: float,
     dt_s: float,
 ) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
     """q, psi, v of each sample predicted age_s ahead by flying eq 12 under the inner loop
@@ -91,8 +89,9 @@ def predict_through_setpoints(
     last setpoint it received). heading / speed (K, N): what each asked of each aircraft;
     NaN: that aircraft was not under the law's setpoints then (loitering, handed back).
     The inner loop is the one the law's setpoint lead assumes (module docstring): a
-    first-order approach of time constant tau, rate-limited by omega_lim(v) (eq 18) and by
-    a_t,max, in semi-implicit Euler steps of at most dt_s, as vehicle_sim.world.fw_steps.
+    first-order approach of time constant tau (limits.tau_heading_s / tau_speed_s),
+    rate-limited by omega_lim(v) (eq 18) and by a_t,max, in semi-implicit Euler steps of at
+    most dt_s, as vehicle_sim.world.fw_steps.
     covered[i] is False where a setpoint is not known for all of row i's age; those rows are
     returned as given, for the caller to predict otherwise (a row of age 0 is covered).
 
@@ -130,8 +129,8 @@ def predict_through_setpoints(
         return q_out, psi_out, v_out, covered
     cmd_h, hg = cmd_h[:, go], h[go]
     cmd_v = np.minimum(np.maximum(cmd_v[:, go], limits.v_min_m_s), limits.v_max_m_s)
-    inv_tau_h = 1.0 / np.maximum(tau_heading_s, hg)
-    inv_tau_v = 1.0 / np.maximum(tau_speed_s, hg)
+    inv_tau_h = 1.0 / np.maximum(limits.tau_heading_s, hg)
+    inv_tau_v = 1.0 / np.maximum(limits.tau_speed_s, hg)
     v_min, v_max, a_max = limits.v_min_m_s, limits.v_max_m_s, limits.a_t_max_m_s2
     w_max, r_min, n_max = limits.w_max_rad_s, limits.r_min_m, limits.n_max_m_s2
     x_q, x_psi, x_v = q[go].copy(), psi[go].copy(), v[go].copy()
@@ -158,8 +157,6 @@ def predict_sample(
     heading: FloatArray,
     speed: FloatArray,
     limits: Limits,
-    tau_heading_s: float,
-    tau_speed_s: float,
     dt_s: float,
     toward: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -168,7 +165,7 @@ def predict_sample(
     aircraft just back under the law) on the arc of its course rate, not past the heading
     `toward` last sent (predict_on_arc), its speed as sampled."""
     q_p, psi_p, v_p, known = predict_through_setpoints(
-        q, psi, v, age_s, effect_s, heading, speed, limits, tau_heading_s, tau_speed_s, dt_s
+        q, psi, v, age_s, effect_s, heading, speed, limits, dt_s
     )
     if not known.all():
         arc = ~known

@@ -189,8 +189,7 @@ def test_predict_through_setpoints_flies_the_simulated_inner_loop() -> None:
         truth = fw_steps(truth, heading[k], speed[k], np.zeros(n), af, dt, 5)
     effect = (np.arange(4) - 4) * period
     q, psi, v, covered = km.predict_through_setpoints(
-        start.q, start.psi, start.v, np.full(n, 4 * period), effect, heading, speed, LIM,
-        af.tau_heading_s, af.tau_speed_s, dt,
+        start.q, start.psi, start.v, np.full(n, 4 * period), effect, heading, speed, LIM, dt,
     )  # fmt: skip
     assert covered.all()
     assert q == pytest.approx(truth.q, abs=1e-9)
@@ -201,8 +200,7 @@ def test_predict_through_setpoints_flies_the_simulated_inner_loop() -> None:
     for k in range(2):
         mid = fw_steps(mid, heading[k], speed[k], np.zeros(n), af, dt, 5)
     q2, _, _, _ = km.predict_through_setpoints(
-        mid.q, mid.psi, mid.v, np.full(n, 2 * period), effect, heading, speed, LIM,
-        af.tau_heading_s, af.tau_speed_s, dt,
+        mid.q, mid.psi, mid.v, np.full(n, 2 * period), effect, heading, speed, LIM, dt,
     )  # fmt: skip
     assert q2 == pytest.approx(truth.q, abs=1e-9)
 
@@ -218,18 +216,18 @@ def test_predict_through_setpoints_leaves_what_it_cannot_know() -> None:
     heading = np.array([[0.0, 0.0, 1.0, 1.0], [0.0, np.nan, 1.0, 1.0], [0.0, 0.0, 1.0, 1.0]])
     speed = np.full((3, 4), 4.0)
     q1, psi1, v1, covered = km.predict_through_setpoints(
-        q, psi, v, age, effect, heading, speed, LIM, 0.05, 0.05, 0.01
+        q, psi, v, age, effect, heading, speed, LIM, 0.01
     )
     assert covered.tolist() == [True, False, False, True]
     assert q1[0] == pytest.approx([0.4, 0.0]) and psi1[0] == 0.0 and v1[0] == 4.0
     assert (q1[1:] == 0.0).all() and (psi1[1:] == 0.0).all() and (v1[1:] == 4.0).all()
     # nothing sent at all: nothing covered but the sample of age 0
     _, _, _, none = km.predict_through_setpoints(
-        q, psi, v, age, np.empty(0), np.empty((0, 4)), np.empty((0, 4)), LIM, 0.05, 0.05, 0.01
+        q, psi, v, age, np.empty(0), np.empty((0, 4)), np.empty((0, 4)), LIM, 0.01
     )
     assert none.tolist() == [False, False, False, True]
     with pytest.raises(ValueError, match="dt_s"):
-        km.predict_through_setpoints(q, psi, v, age, effect, heading, speed, LIM, 0.05, 0.05, 0.0)
+        km.predict_through_setpoints(q, psi, v, age, effect, heading, speed, LIM, 0.0)
 
 
 def test_predict_through_setpoints_turns_at_the_rate_limit() -> None:
@@ -238,6 +236,6 @@ def test_predict_through_setpoints_turns_at_the_rate_limit() -> None:
     lim = replace(LIM, r_min_m=1.0, w_max_rad_s=5.0)
     _, psi, v, _ = km.predict_through_setpoints(
         np.zeros((1, 2)), np.zeros(1), np.full(1, 2.0), np.full(1, 0.2), np.array([-0.2]),
-        np.full((1, 1), 3.0), np.full((1, 1), 2.0), lim, 0.05, 0.05, 0.01,
+        np.full((1, 1), 3.0), np.full((1, 1), 2.0), lim, 0.01,
     )  # fmt: skip
     assert psi[0] == pytest.approx(0.4) and v[0] == pytest.approx(2.0)
