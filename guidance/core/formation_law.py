@@ -958,15 +958,31 @@ def follow_passages(
     subgoal[hi_a] = cand.subgoal[chosen[hi_a]]
     gap_bounds[hi_a] = cand.bounds[chosen[hi_a]]
     side[hi_a] = np.where(side[hi_a] == 0, chosen_side[hi_a], side[hi_a])
-    q_nav[hi_a] = subgoal[hi_a]
-    if fixed_wing:
-        to_s = subgoal[hi_a] - q[hi_a]
-        ds_a = np.maximum(np.sqrt(np.sum(to_s * to_s, axis=1)), 1e-9)
-        sp_a = np.minimum(np.maximum(v[hi_a], v_min_m_s), v_ref_m_s)
-        p_nav[hi_a] = (sp_a / ds_a)[:, None] * to_s
-    else:
-        p_nav[hi_a] = 0.0
+    _steer_for(hi_a, subgoal[hi_a], q, v, fixed_wing, v_min_m_s, v_ref_m_s, q_nav, p_nav)
     return True
+
+
+def _steer_for(
+    rows: IntArray,
+    sub: FloatArray,
+    q: FloatArray,
+    v: FloatArray,
+    fixed_wing: bool,
+    v_min_m_s: float,
+    v_ref_m_s: float,
+    q_nav: FloatArray,
+    p_nav: FloatArray,
+) -> None:
+    """E1: rows steer for their sub-goals `sub`: q_nav = sub, p_nav toward it at the speed
+    clamped to [v_min, v_ref] (fixed-wing) or 0 (double integrator); in place."""
+    q_nav[rows] = sub
+    if fixed_wing:
+        to_s = sub - q[rows]
+        ds_a = np.maximum(np.sqrt(np.sum(to_s * to_s, axis=1)), 1e-9)
+        sp_a = np.minimum(np.maximum(v[rows], v_min_m_s), v_ref_m_s)
+        p_nav[rows] = (sp_a / ds_a)[:, None] * to_s
+    else:
+        p_nav[rows] = 0.0
 
 
 def _follow_rows(
@@ -1158,16 +1174,9 @@ def keep_gap_out_of_view(
     kept = rows[keep]
     sub = gap.mid[keep] + (prm.m_s_m + prm.m_a_m) * n_goal[keep]
     subgoal[kept] = sub
-    q_nav[kept] = sub
     gap_bounds[kept, 0] = a[keep]
     gap_bounds[kept, 1] = b[keep]
-    if fixed_wing:  # as follow_passages
-        to_s = sub - q[kept]
-        ds = np.maximum(np.sqrt(np.sum(to_s * to_s, axis=1)), 1e-9)
-        sp = np.minimum(np.maximum(v[kept], limits.v_min_m_s), prm.v_ref_m_s)
-        p_nav[kept] = (sp / ds)[:, None] * to_s
-    else:
-        p_nav[kept] = 0.0
+    _steer_for(kept, sub, q, v, fixed_wing, limits.v_min_m_s, prm.v_ref_m_s, q_nav, p_nav)
     pick = pick.copy()
     pick[kept] = held[kept]
     return pick, True
