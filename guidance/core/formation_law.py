@@ -31,7 +31,10 @@ Where this departs from or extends the spec (each found by a failing case, see c
   (`e1_gap_ahead`), keeps a held gap off the latched side, and holds an open sector only
   while the same obstacle bounds it (formation_law._hold_passage);
 - E1 keeps its latched side when the flip would need a turn whose minimum-radius circle cuts a
-  limit circle (`e1_keep_side`; looks for the side in the +-pi view first);
+  limit circle (`e1_keep_side`; looks for the side in the +-pi view first), and keeps the
+  passage it holds when that has left the view (which is centred on the goal's bearing) while
+  still ahead of the heading and the flip would turn back, more than pi/2 off the heading
+  (`e1_no_turn_back`, _held_ahead);
 - E1 keeps a held gap one of whose walls has left the +-pi/2 view (it then shows as the open
   sector beyond the other wall) while the aircraft is short of it and it is still admissible
   (`e1_gap_out_of_view`, keep_gap_out_of_view);
@@ -76,6 +79,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any, TypeVar
 
@@ -1103,6 +1107,58 @@ def _coast_rows(
             pick[i] = (held[i][0], held[i][1], held[i][2])
 
 
+HALF_PI = 0.5 * math.pi
+# `_held_ahead`: a held passage further than this off the goal's bearing is a detour away
+# from the goal, not one that has just left the +-pi/2 view (S6 with a tick of age, seed 750:
+# uav3 kept the o3-o5 gap 149 deg off it, went on south and round o5, in at 21.7 s; the
+# passages kept in the cases that it mended lay 95-98 deg off). Over 2000 seeds of S6 with a
+# tick of age, 50 misses with it against 52 without (46 with no refinement)
+HELD_OFF_GOAL_MAX_RAD = 2.0 * math.pi / 3.0
+
+
+def _held_ahead(
+    wide: avs.CandidateRows, i: int, psi: float, psi_ref: float, held: Sequence[int]
+) -> int:
+    """E1 refinement (`e1_no_turn_back`; departure from the spec): the row of `wide` (the
+    +-pi view) that is the passage aircraft i held last tick, admissible and within pi/2 of
+    its heading; -1 if there is none, and then a flip that turns back stands.
+
+    E1's view is centred on the goal's bearing, not on the heading, so the passage being
+    flown leaves it while the aircraft, committed to that side, still flies toward it, and
+    Situation 3 then ranks passages on the other side only. S6 with noise (seed 82 of
+    `wirek`): uav3, latched right along o1's west face, lost the open sector beyond o3 at 90
+    deg right of its goal's bearing but 28 deg right of its heading; the o2-o6 gap won by
+    P_k, 130 deg to its left, and it circled in the pocket for 4 s.
+    The held passage is the same gap (its bounds), or for an open sector on side s bounded
+    by obstacle e, a passage on side s that e bounds: in the wider view the open sector
+    beyond o3 is the o3-o7 gap. Only the held one, not the side's best by P_k: near the
+    target the arrived aircraft's discs swing the view round, and there a turn back is the
+    way in (taking the best found so made S6 with a tick of age late twice as often). Nor
+    one more than HELD_OFF_GOAL_MAX_RAD off the goal's bearing.
+    """
+    kind_h, a, b = held[0], held[1], held[2]
+    for r, air in enumerate(wide.aircraft):
+        if air != i or not wide.admissible[r]:
+            continue
+        direction = wide.direction[r]
+        if abs(wrap_float(direction - psi)) > HALF_PI:
+            continue
+        if abs(wrap_float(direction - psi_ref)) > HELD_OFF_GOAL_MAX_RAD:
+            continue
+        bounds = wide.bounds[r]
+        if wide.kind[r] == avs.KIND_GAP and kind_h == avs.KIND_GAP:
+            if bounds[0] == a and bounds[1] == b:
+                return r
+        elif kind_h != avs.KIND_GAP:
+            cs = 1 if wrap_float(direction - psi_ref) >= 0.0 else -1
+            edge_of = (
+                b in (bounds[0], bounds[1]) if wide.kind[r] == avs.KIND_GAP else (wide.edge[r] == b)
+            )
+            if cs == a and edge_of:
+                return r
+    return -1
+
+
 def keep_gap_out_of_view(
     pick: IntArray,
     held: IntArray,
@@ -1914,8 +1970,13 @@ class GuidanceLaw:
         centre: FloatArray,
         d_lim: FloatArray,
         r_av: FloatArray,
+        held: IntArray | None = None,
     ) -> tuple[IntArray, IntArray, avs.Candidates]:
-        """E1 candidates and Situation-3 selection; rows without a passage retry with FOV +-pi."""
+        """E1 candidates and Situation-3 selection; rows without a passage retry with FOV +-pi.
+
+        held: the passage each aircraft held last tick, (kind, a, b) as _hold_passage gives it,
+        -1 where its episode does not go on (None: none held; `e1_no_turn_back`).
+        """
         prm, n = self.params, q.shape[0]
         margin = prm.m_s_m + prm.m_a_m
 
@@ -1938,7 +1999,9 @@ class GuidanceLaw:
 
         if n <= _SMALL_FLEET_N and avs.small_rows(n, pairs.k):  # lists, ~25 numpy calls fewer
             lists = (q.tolist(), psi.tolist(), psi_ref.tolist(), rows.tolist(), side.tolist())
-            chl, csl, cr = self._choose_rows(q, psi, pairs, centre, d_lim, r_av, lists)
+            chl, csl, cr = self._choose_rows(
+                q, psi, pairs, centre, d_lim, r_av, lists, None if held is None else held.tolist()
+            )
             return np.array(chl, dtype=np.intp), np.array(csl, dtype=np.intp), cr.candidates()
         cand = find(rows, 0.5 * math.pi)
         chosen, chosen_side = avs.select(
@@ -1952,29 +2015,42 @@ class GuidanceLaw:
         # flip: a choice off the latched side; retry (in the +-pi view): no passage, or a flip
         # whose turn cannot be flown (_unflyable)
         flip = rows & (side != 0) & (chosen >= 0) & (chosen_side != side)
+        back = np.zeros(n, dtype=bool)  # flips that turn back: retried for the held passage
         if prm.e1_keep_side and np.count_nonzero(flip) and pairs.k:
+            if prm.e1_no_turn_back and held is not None:
+                turn = wrap(cand.direction[np.maximum(chosen, 0)] - psi)
+                back = flip & (np.abs(turn) > 0.5 * math.pi) & (held[:, 0] >= 0)
             flip = self._unflyable(flip, cand.direction, chosen, q, psi, pairs, centre, d_lim)
+            back &= ~flip
+            flip |= back
         else:
             flip[:] = False
         retry_all = rows & ((chosen < 0) | flip)
         retry = retry_all if np.count_nonzero(retry_all) else None
         if retry is not None:
-            back = find(retry, math.pi)
-            ch2, cs2 = avs.select(back, n, psi, psi_ref, side, prm.tie_tolerance, prm.e1_gap_ahead)
+            wide = find(retry, math.pi)
+            ch2, cs2 = avs.select(wide, n, psi, psi_ref, side, prm.tie_tolerance, prm.e1_gap_ahead)
             off = cand.aircraft.shape[0]
-            if back.aircraft.shape[0]:  # else no row of ch2 is >= 0: nothing changes
+            if wide.aircraft.shape[0]:  # else no row of ch2 is >= 0: nothing changes
                 cand = avs.Candidates(
-                    np.concatenate((cand.aircraft, back.aircraft)),
-                    np.concatenate((cand.kind, back.kind)),
-                    np.concatenate((cand.direction, back.direction)),
-                    np.concatenate((cand.p, back.p)),
-                    np.concatenate((cand.subgoal, back.subgoal)),
-                    np.concatenate((cand.admissible, back.admissible)),
-                    np.concatenate((cand.width, back.width)),
-                    np.concatenate((cand.bounds, back.bounds)),
-                    edge=np.concatenate((cand.edge, back.edge)),
+                    np.concatenate((cand.aircraft, wide.aircraft)),
+                    np.concatenate((cand.kind, wide.kind)),
+                    np.concatenate((cand.direction, wide.direction)),
+                    np.concatenate((cand.p, wide.p)),
+                    np.concatenate((cand.subgoal, wide.subgoal)),
+                    np.concatenate((cand.admissible, wide.admissible)),
+                    np.concatenate((cand.width, wide.width)),
+                    np.concatenate((cand.bounds, wide.bounds)),
+                    edge=np.concatenate((cand.edge, wide.edge)),
                 )
-                use = retry & (ch2 >= 0) & ((chosen < 0) | (cs2 == side))
+                use = retry & (ch2 >= 0) & ((chosen < 0) | (cs2 == side)) & ~back
+                if np.count_nonzero(back):  # a turn back gives way only to the held passage
+                    assert held is not None  # (back is set only with it)
+                    wr = wide.as_rows()
+                    for i in _nz(back).tolist():
+                        r = _held_ahead(wr, i, float(psi[i]), float(psi_ref[i]), held[i].tolist())
+                        if r >= 0:
+                            ch2[i], cs2[i], use[i] = r, side[i], True
                 chosen = np.where(use, ch2 + off, chosen)
                 chosen_side = np.where(use, cs2, chosen_side)
         return chosen.astype(np.intp, copy=False), chosen_side.astype(np.intp, copy=False), cand
@@ -2006,8 +2082,9 @@ class GuidanceLaw:
         a clear view of its slot, took the open sector beyond o1 behind it). Its held
         passage's identity is kept for when the look-ahead blocks again.
         """
+        held_on = np.where(going_on[:, None], held, -1)  # as _hold_passage reads it
         chosen, chosen_side, cand = self._choose(
-            q, psi, psi_ref, episode, side, pairs, centre, d_lim, r_av
+            q, psi, psi_ref, episode, side, pairs, centre, d_lim, r_av, held_on
         )
         chosen, e1_pick = _hold_passage(cand, chosen, psi_ref, side, going_on, held, self.params)
         if coasting is not None:
@@ -2042,10 +2119,12 @@ class GuidanceLaw:
         paths: _choose_rows, _hold_rows, _follow_rows)."""
         n = q.shape[0]
         ql, pr, sl = q.tolist(), psi_ref.tolist(), side.tolist()
-        chl, csl, cr = self._choose_rows(
-            q, psi, pairs, centre, d_lim, r_av, (ql, psi.tolist(), pr, episode.tolist(), sl)
-        )
         hl = held.tolist()
+        held_on = [h if g else [-1, -1, -1] for h, g in zip(hl, going_on.tolist(), strict=True)]
+        chl, csl, cr = self._choose_rows(
+            q, psi, pairs, centre, d_lim, r_av, (ql, psi.tolist(), pr, episode.tolist(), sl),
+            held_on,
+        )  # fmt: skip
         if not cr.aircraft:  # as _hold_passage: nothing chosen, nothing held
             if coasting is None:
                 return _full((n, 3), -1, np.intp), False
@@ -2076,11 +2155,12 @@ class GuidanceLaw:
         d_lim: FloatArray,
         r_av: FloatArray,
         lists: tuple[list[list[float]], list[float], list[float], list[bool], list[int]],
+        held: list[list[int]] | None = None,
     ) -> tuple[list[int], list[int], avs.CandidateRows]:
         """`_choose` for a small fleet on lists, bit for bit: the same steps on the candidate
         rows (avs.candidate_rows, avs.select_rows), the choice and its side as lists.
 
-        lists: q, psi, psi_ref, rows and side as lists.
+        lists: q, psi, psi_ref, rows and side as lists; held as in `_choose`.
         """
         prm, n = self.params, q.shape[0]
         ql, hl, pr, rl, sl = lists
@@ -2099,11 +2179,20 @@ class GuidanceLaw:
             r and s != 0 and c >= 0 and cs != s
             for r, s, c, cs in zip(rl, sl, chl, csl, strict=True)
         ]
+        turns = [False] * n  # as `back` in `_choose`
         if prm.e1_keep_side and any(flips) and pairs.k:
+            if prm.e1_no_turn_back and held is not None:
+                dl = cr.direction
+                turns = [
+                    f and held[i][0] >= 0 and abs(wrap_float(dl[chl[i]] - hl[i])) > HALF_PI
+                    for i, f in enumerate(flips)
+                ]
             flips = self._unflyable(
                 np.array(flips), np.array(cr.direction), np.array(chl, dtype=np.intp), q, psi,
                 pairs, centre, d_lim,
             ).tolist()  # fmt: skip
+            turns = [b and not f for b, f in zip(turns, flips, strict=True)]
+            flips = [b or f for b, f in zip(turns, flips, strict=True)]
         else:
             flips = [False] * n
         retry = [r and (c < 0 or f) for r, c, f in zip(rl, chl, flips, strict=True)]
@@ -2120,7 +2209,12 @@ class GuidanceLaw:
             cr.bounds + back.bounds, cr.width + back.width, cr.edge + back.edge,
         )  # fmt: skip
         for i in range(n):
-            if retry[i] and ch2[i] >= 0 and (chl[i] < 0 or cs2[i] == sl[i]):
+            if turns[i]:  # a turn back gives way only to the held passage (as in `_choose`)
+                assert held is not None  # (turns is set only with it)
+                r = _held_ahead(back, i, hl[i], pr[i], held[i])
+                if r >= 0:
+                    chl[i], csl[i] = r + off, sl[i]
+            elif retry[i] and ch2[i] >= 0 and (chl[i] < 0 or cs2[i] == sl[i]):
                 chl[i], csl[i] = ch2[i] + off, cs2[i]
         return chl, csl, cr
 

@@ -164,6 +164,10 @@ class LawParams:
     # +-pi/2 view stays the passage while the aircraft is short of it
     # (formation_law.keep_gap_out_of_view)
     e1_gap_out_of_view: bool = True
+    # E1 refinement (extension, ltm-apf only; with e1_keep_side): a side flip that would turn
+    # more than pi/2 off the heading gives way to the passage held last tick when that has
+    # only left the view and is still ahead (formation_law._held_ahead)
+    e1_no_turn_back: bool = True
     # E7 (extension beyond the paper and the spec, off by default; GuidanceLaw keep_arrived,
     # the service's station keeping, in moving navigation): with keep_orbit_r_m > 0, once
     # the navigation point has stopped at the target and every active aircraft has arrived

@@ -78,6 +78,7 @@ DIMENSIONS: dict[str, tuple[int, int]] = {
     "guard_react_s": (0, 1),
     "e1_gap_ahead": (0, 0),
     "e1_gap_out_of_view": (0, 0),
+    "e1_no_turn_back": (0, 0),
     "keep_orbit_r_m": (1, 0),
     "keep_orbit_v_m_s": (1, -1),
     "keep_orbit_wait_s": (0, 1),

@@ -243,11 +243,29 @@ def test_s6_s_pocket_gap_that_leaves_the_view_is_flown_through() -> None:
     assert not acceptance_failures("S6", kept), acceptance_failures("S6", kept)
     late = bare.metrics["arrival_s"]["uav3"]
     assert late is None or late > 18.0, late
-
-    # time in the pocket (x < 3.6 m, 3.8 < y < 7 m, south-west of row 1's left gap)
-    def pocket_s(run: Any) -> float:
-        x, y = run.trajectory.q[:, 2, 0], run.trajectory.q[:, 2, 1]
-        inside = (x < 3.6) & (y > 3.8) & (y < 7.0)
-        return float(np.count_nonzero(inside) * np.median(np.diff(run.trajectory.t)))
-
     assert pocket_s(bare) > pocket_s(kept) + 8.0, (pocket_s(bare), pocket_s(kept))  # 17.6, 5.8
+
+
+def pocket_s(run: Any) -> float:
+    """uav3's time in S6's pocket (x < 3.6 m, 3.8 < y < 7 m, south-west of row 1's left gap)."""
+    x, y = run.trajectory.q[:, 2, 0], run.trajectory.q[:, 2, 1]
+    inside = (x < 3.6) & (y > 3.8) & (y < 7.0)
+    return float(np.count_nonzero(inside) * np.median(np.diff(run.trajectory.t)))
+
+
+def test_s6_a_held_passage_ahead_is_not_given_up_for_a_turn_back() -> None:
+    # seed 82 of `wirek`: uav3, latched right along o1's west face and flying east, loses
+    # the passage it holds (the open sector beyond o3) from E1's view, which is centred on
+    # its goal bearing, while it still flies toward it. Situation 3 then ranks the o2-o6
+    # gap first, 130 deg to its left: without the refinement (LawParams.e1_no_turn_back) it
+    # turns back into the pocket, circles there and is in at 17.5 s. With it the held
+    # passage is found in the +-pi view (as the o3-o7 gap) and kept: in by 15 s.
+    _, mission, plant, nav = next(c for c in LTM_CASES if c[0] == "S6")
+    kept = fly_noisy(mission, plant, nav, 82, **NOISE_SETTINGS["wirek"])
+    bare = fly_noisy(
+        mission, plant, nav, 82, law={"e1_no_turn_back": False}, **NOISE_SETTINGS["wirek"]
+    )
+    assert not acceptance_failures("S6", kept), acceptance_failures("S6", kept)
+    late = bare.metrics["arrival_s"]["uav3"]
+    assert late is None or late > 16.0, late
+    assert pocket_s(bare) > pocket_s(kept) + 3.0, (pocket_s(bare), pocket_s(kept))  # 6.8, 1.9

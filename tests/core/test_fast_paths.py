@@ -621,7 +621,8 @@ def test_choose_small_masks_equal_the_vectorised_masks(monkeypatch: pytest.Monke
         n = q.shape[0]
         law = fl.GuidanceLaw(
             Formation(np.zeros((n, n)), np.zeros((n, 2)), 0, np.zeros(2)),
-            LawParams(e1_keep_side=bool(trial % 5)), Limits(), Method.LTM_APF, Plant.FW, 0.05,
+            LawParams(e1_keep_side=bool(trial % 5), e1_no_turn_back=bool(trial % 3)), Limits(),
+            Method.LTM_APF, Plant.FW, 0.05,
         )  # fmt: skip
         psi_ref = rng.uniform(-4.0, 4.0, n)
         psi = psi_ref + rng.normal(0.0, 1.5, n)
@@ -720,12 +721,22 @@ def test_e1_rows_equal_the_vectorised_e1(monkeypatch: pytest.MonkeyPatch) -> Non
 
     rng = np.random.default_rng(47)
     steered = held_kept = 0
+    found: list[int] = []  # turn-back flips that gave way to the held passage (both paths)
+    held_ahead = fl._held_ahead
+
+    def counted(*a: Any) -> int:
+        r = held_ahead(*a)
+        found.append(r)
+        return r
+
+    monkeypatch.setattr(fl, "_held_ahead", counted)
     for trial in range(800):
         q, centre, d_lim = _field(rng, trial)
         n = q.shape[0]
         law = fl.GuidanceLaw(
             Formation(np.zeros((n, n)), np.zeros((n, 2)), 0, np.zeros(2)),
-            LawParams(e1_keep_side=bool(trial % 5)), Limits(), Method.LTM_APF,
+            LawParams(e1_keep_side=bool(trial % 5), e1_no_turn_back=bool(trial % 3)), Limits(),
+            Method.LTM_APF,
             Plant.FW if trial % 4 else Plant.DI, 0.05,
         )  # fmt: skip
         psi_ref = rng.uniform(-4.0, 4.0, n)
@@ -763,3 +774,4 @@ def test_e1_rows_equal_the_vectorised_e1(monkeypatch: pytest.MonkeyPatch) -> Non
         steered += int(got[1] or np.any(np.isfinite(mine[1])))
         held_kept += int(np.any((held[:, 0] >= 0) & (ref[0][:, 0] >= 0)))
     assert steered > 300 and held_kept > 100
+    assert sum(r >= 0 for r in found) >= 4 and sum(r < 0 for r in found) > 20  # 8 and 44

@@ -20,6 +20,7 @@ from guidance.core.formation_law import (
     promote_leader,
     reform_adjacency,
 )
+from guidance.core.light_transmission import near_pairs
 from guidance.core.params import LawParams, Limits, Method, NavMode, Plant
 from guidance.core.scenario import Formation, Obstacles
 
@@ -430,6 +431,78 @@ def test_a_held_gap_is_not_given_up_to_fly_round_one_of_its_own_walls(fleet_path
     assert _hold(rows(2), 1, -1, held)[0] == 1
 
 
+HELD_O3 = [avs.KIND_OPEN, -1, 2]  # the open sector on the right bounded by o3
+
+
+@pytest.mark.parametrize(
+    ("why", "heading_deg", "held", "no_turn_back", "kept"),
+    [
+        ("the held passage, ahead", -7.0, HELD_O3, True, True),
+        ("the refinement off", -7.0, HELD_O3, False, False),
+        ("nothing held", -7.0, None, True, False),
+        ("another passage held (beyond o1)", -7.0, [avs.KIND_OPEN, -1, 0], True, False),
+        ("the flip is no turn back (89 deg)", 40.0, HELD_O3, True, False),
+    ],
+)
+def test_a_side_flip_that_turns_back_gives_way_to_the_held_passage(
+    fleet_path: str,
+    why: str,
+    heading_deg: float,
+    held: list[int] | None,
+    no_turn_back: bool,
+    kept: bool,
+) -> None:
+    # S6 with noise, seed 82: uav3 latched right along o1's west face, its goal bearing 55
+    # deg, flying east, holding the open sector beyond o3 (the right side's one passage).
+    # That sector is 90 deg off the goal bearing, out of the +-90 deg view, but ahead of the
+    # heading. By P_k the o2-o6 gap wins (129 deg, behind the left beam: a turn back)
+    centre = np.array([[4.95, 4.95], [2.687, 7.212], [7.212, 2.687], [0.0, 5.657]])
+    prm = LawParams(e1_no_turn_back=no_turn_back)
+    law = GuidanceLaw(
+        Formation(np.zeros((1, 1)), np.zeros((1, 2)), 0, np.zeros(2)), prm, Limits(),
+        Method.LTM_APF, Plant.FW, 0.05,
+    )  # fmt: skip
+    d_lim = np.array([0.7, 0.7, 0.7, 0.6]) + prm.m_s_m
+    q = np.array([[3.23, 4.04]])
+    chosen, side, cand = law._choose(
+        q, np.radians([heading_deg]), np.radians([55.0]), np.ones(1, dtype=bool),
+        np.array([-1], dtype=np.intp), near_pairs(q, centre, prm.dr_max_m), centre, d_lim,
+        d_lim + prm.m_a_m, None if held is None else np.array([held], dtype=np.intp),
+    )  # fmt: skip
+    c = int(chosen[0])
+    if kept:  # the latched side, found in the +-pi view: on toward o3's edge
+        assert int(side[0]) == -1 and cand.kind[c] == avs.KIND_OPEN and cand.edge[c] == 2, why
+        assert math.degrees(cand.direction[c]) == pytest.approx(-35.0, abs=1.0)
+    else:  # the flip: the gap (o2, o6), as Situation 3 ranks it
+        assert int(side[0]) == 1 and cand.kind[c] == avs.KIND_GAP, why
+        assert sorted(cand.bounds[c].tolist()) == [1, 3]
+
+
+def test_the_held_open_sector_is_found_as_the_gap_its_obstacle_bounds_in_the_wider_view() -> None:
+    # in the +-pi view o7 lies beyond o3: the open sector on the right bounded by o3 is
+    # there the o3-o7 gap. The held passage, still: found as that gap, not as the open
+    # sector beyond o7 (better by P_k) nor another passage; behind the heading or too far off
+    # the goal's bearing, not found
+    wide = avs.CandidateRows(
+        [0, 0, 0, 1], [avs.KIND_OPEN, avs.KIND_GAP, avs.KIND_GAP, avs.KIND_GAP],
+        [-1.3, -0.7, 0.3, -0.7], [0.097, 0.018, 0.01, 0.02], [(0.0, 0.0)] * 4,
+        [True, True, True, True], [(-1, -1), (6, 2), (0, 1), (6, 2)], [0.8, 0.2, 0.2, 0.2],
+        [6, -1, -1, -1],
+    )  # fmt: skip
+    psi, psi_ref = -0.2, 0.96
+    assert fl._held_ahead(wide, 0, psi, psi_ref, HELD_O3) == 1
+    assert fl._held_ahead(wide, 0, psi, psi_ref, [avs.KIND_GAP, 0, 1]) == 2  # a gap: the same
+    assert fl._held_ahead(wide, 0, psi, psi_ref, [avs.KIND_OPEN, 1, 2]) == -1  # other side
+    assert fl._held_ahead(wide, 0, 2.5, psi_ref, HELD_O3) == -1  # behind the heading
+    # ahead of the heading but 132 deg off the goal's bearing (a detour away from the goal)
+    assert math.degrees(fl.HELD_OFF_GOAL_MAX_RAD) == pytest.approx(120.0)
+    assert fl._held_ahead(wide, 0, psi, 1.6, HELD_O3) == -1
+    assert fl._held_ahead(wide, 0, psi, 1.3, HELD_O3) == 1  # 115 deg off: still found
+    assert fl._held_ahead(wide, 1, psi, psi_ref, [avs.KIND_GAP, 2, 6]) == -1  # (a, b) order
+    inadmissible = wide._replace(admissible=[True, False, True, True])
+    assert fl._held_ahead(inadmissible, 0, psi, psi_ref, HELD_O3) == -1
+
+
 def _out_of_view(
     q: tuple[float, float],
     psi_ref_deg: float,
@@ -499,7 +572,6 @@ def test_a_held_gap_out_of_view_is_not_kept(
 @pytest.mark.parametrize("small", [True, False], ids=["lists", "arrays"])
 @pytest.mark.parametrize("field", ["one obstacle", "gap"])
 def test_a_coasting_aircraft_flies_on_through_its_held_gap_only(field: str, small: bool) -> None:
-    from guidance.core.light_transmission import near_pairs
 
     law = make_law()
     e1 = law._e1_rows if small else law._e1_arrays
