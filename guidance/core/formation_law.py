@@ -2013,13 +2013,14 @@ class GuidanceLaw:
         # other side asks a fixed-wing already committed to one side for a turn back across
         # the obstacle's face (seen in the Monte Carlo: contacts under turn-rate saturation)
         # flip: a choice off the latched side; retry (in the +-pi view): no passage, or a flip
-        # whose turn cannot be flown (_unflyable)
+        # whose turn cannot be flown (_unflyable), or with e1_no_turn_back one that turns more
+        # than pi/2 off the heading, which gives way only to the passage held (_held_ahead)
         flip = rows & (side != 0) & (chosen >= 0) & (chosen_side != side)
         back = np.zeros(n, dtype=bool)  # flips that turn back: retried for the held passage
         if prm.e1_keep_side and np.count_nonzero(flip) and pairs.k:
             if prm.e1_no_turn_back and held is not None:
                 turn = wrap(cand.direction[np.maximum(chosen, 0)] - psi)
-                back = flip & (np.abs(turn) > 0.5 * math.pi) & (held[:, 0] >= 0)
+                back = flip & (np.abs(turn) > HALF_PI) & (held[:, 0] >= 0)
             flip = self._unflyable(flip, cand.direction, chosen, q, psi, pairs, centre, d_lim)
             back &= ~flip
             flip |= back
