@@ -229,23 +229,6 @@ def test_an_autopilot_slower_than_the_model_must_be_told_in_the_mission(
     assert any("arrivals after" in f for f in acceptance_failures("S1", runs[False]))
 
 
-def test_s6_s_pocket_gap_that_leaves_the_view_is_flown_through() -> None:
-    # seed 232 of `wirek` (the wire's noise, station keeping): uav3, pushed back from row
-    # 1's left gap by the leader, takes the o2-o6 gap from the pocket south of o2; in its
-    # mouth o6 leaves E1's +-90 deg view, the gap shows as the open sector beyond o2, and
-    # without the refinement (formation_law.keep_gap_out_of_view) o2's full push turns it
-    # back: it circled in the pocket until 22.7 s. Kept, it is through and in by 15 s.
-    _, mission, plant, nav = next(c for c in LTM_CASES if c[0] == "S6")
-    kept = fly_noisy(mission, plant, nav, 232, **NOISE_SETTINGS["wirek"])
-    bare = fly_noisy(
-        mission, plant, nav, 232, law={"e1_gap_out_of_view": False}, **NOISE_SETTINGS["wirek"]
-    )
-    assert not acceptance_failures("S6", kept), acceptance_failures("S6", kept)
-    late = bare.metrics["arrival_s"]["uav3"]
-    assert late is None or late > 18.0, late
-    assert pocket_s(bare) > pocket_s(kept) + 8.0, (pocket_s(bare), pocket_s(kept))  # 17.6, 5.8
-
-
 def pocket_s(run: Any) -> float:
     """uav3's time in S6's pocket (x < 3.6 m, 3.8 < y < 7 m, south-west of row 1's left gap)."""
     x, y = run.trajectory.q[:, 2, 0], run.trajectory.q[:, 2, 1]
@@ -253,19 +236,34 @@ def pocket_s(run: Any) -> float:
     return float(np.count_nonzero(inside) * np.median(np.diff(run.trajectory.t)))
 
 
-def test_s6_a_held_passage_ahead_is_not_given_up_for_a_turn_back() -> None:
-    # seed 82 of `wirek`: uav3, latched right along o1's west face and flying east, loses
-    # the passage it holds (the open sector beyond o3) from E1's view, which is centred on
-    # its goal bearing, while it still flies toward it. Situation 3 then ranks the o2-o6
-    # gap first, 130 deg to its left: without the refinement (LawParams.e1_no_turn_back) it
-    # turns back into the pocket, circles there and is in at 17.5 s. With it the held
-    # passage is found in the +-pi view (as the o3-o7 gap) and kept: in by 15 s.
+@pytest.mark.parametrize(
+    ("seed", "refinement", "late_after_s", "pocket_margin_s"),
+    [
+        # seed 232: uav3, pushed back from row 1's left gap by the leader, takes the o2-o6
+        # gap from the pocket south of o2; in its mouth o6 leaves E1's +-90 deg view, the gap
+        # shows as the open sector beyond o2, and without the refinement
+        # (formation_law.keep_gap_out_of_view) o2's full push turns it back: it circled in
+        # the pocket until 22.7 s (17.6 s in it, against 5.8 s)
+        pytest.param(232, "e1_gap_out_of_view", 18.0, 8.0, id="gap-out-of-view"),
+        # seed 82: uav3, latched right along o1's west face and flying east, loses the passage
+        # it holds (the open sector beyond o3) from E1's view, which is centred on its goal
+        # bearing, while it still flies toward it. Situation 3 then ranks the o2-o6 gap first,
+        # 130 deg to its left: without the refinement (LawParams.e1_no_turn_back,
+        # formation_law._held_ahead) it turns back into the pocket, circles there and is in
+        # at 17.5 s (6.8 s in it, against 1.9 s); with it the held passage is found in the
+        # +-pi view (as the o3-o7 gap) and kept
+        pytest.param(82, "e1_no_turn_back", 16.0, 3.0, id="no-turn-back"),
+    ],
+)
+def test_s6_pocket_orbit_mended_by_its_e1_refinement(
+    seed: int, refinement: str, late_after_s: float, pocket_margin_s: float
+) -> None:
+    # a seed of `wirek` (the wire's noise, station keeping): in by 15 s with the refinement,
+    # uav3 late and longer in the pocket without it
     _, mission, plant, nav = next(c for c in LTM_CASES if c[0] == "S6")
-    kept = fly_noisy(mission, plant, nav, 82, **NOISE_SETTINGS["wirek"])
-    bare = fly_noisy(
-        mission, plant, nav, 82, law={"e1_no_turn_back": False}, **NOISE_SETTINGS["wirek"]
-    )
+    kept = fly_noisy(mission, plant, nav, seed, **NOISE_SETTINGS["wirek"])
+    bare = fly_noisy(mission, plant, nav, seed, law={refinement: False}, **NOISE_SETTINGS["wirek"])
     assert not acceptance_failures("S6", kept), acceptance_failures("S6", kept)
     late = bare.metrics["arrival_s"]["uav3"]
-    assert late is None or late > 16.0, late
-    assert pocket_s(bare) > pocket_s(kept) + 3.0, (pocket_s(bare), pocket_s(kept))  # 6.8, 1.9
+    assert late is None or late > late_after_s, late
+    assert pocket_s(bare) > pocket_s(kept) + pocket_margin_s, (pocket_s(bare), pocket_s(kept))
