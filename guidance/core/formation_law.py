@@ -141,6 +141,7 @@ _SMALL_PAIRS_N = 8  # _inter_pairs: up to this many aircraft, plain Python float
 # tiny arrays, not arithmetic, is the cost of a tick: bench/bench_tick.py)
 _SMALL_FLEET_N = 16
 U_ABS_MAX = 1e6  # m/s^2: a finite ceiling on u before the saturations (spec 1.4 numerics)
+HALF_PI = 0.5 * math.pi
 
 
 def reform_adjacency(adjacency: FloatArray, active: BoolArray, leader: int) -> FloatArray:
@@ -1107,7 +1108,6 @@ def _coast_rows(
             pick[i] = (held[i][0], held[i][1], held[i][2])
 
 
-HALF_PI = 0.5 * math.pi
 # `_held_ahead`: a held passage further than this off the goal's bearing is a detour away
 # from the goal, not one that has just left the +-pi/2 view (S6 with a tick of age, seed 750:
 # uav3 kept the o3-o5 gap 149 deg off it, went on south and round o5, in at 21.7 s; the
@@ -1141,16 +1141,15 @@ def _held_ahead(
         if air != i or not wide.admissible[r]:
             continue
         direction = wide.direction[r]
-        if abs(wrap_float(direction - psi)) > HALF_PI:
-            continue
-        if abs(wrap_float(direction - psi_ref)) > HELD_OFF_GOAL_MAX_RAD:
+        rel_ref = wrap_float(direction - psi_ref)
+        if abs(wrap_float(direction - psi)) > HALF_PI or abs(rel_ref) > HELD_OFF_GOAL_MAX_RAD:
             continue
         bounds = wide.bounds[r]
         if wide.kind[r] == avs.KIND_GAP and kind_h == avs.KIND_GAP:
             if bounds[0] == a and bounds[1] == b:
                 return r
         elif kind_h != avs.KIND_GAP:
-            cs = 1 if wrap_float(direction - psi_ref) >= 0.0 else -1
+            cs = 1 if rel_ref >= 0.0 else -1  # its side, as _hold_rows names it
             edge_of = (
                 b in (bounds[0], bounds[1]) if wide.kind[r] == avs.KIND_GAP else (wide.edge[r] == b)
             )
@@ -1223,7 +1222,7 @@ def keep_gap_out_of_view(
     toward = gap.normal[:, 0] * np.cos(pr) + gap.normal[:, 1] * np.sin(pr) >= 0.0
     n_goal = gap.normal * np.where(toward, 1.0, -1.0)[:, None]
     short = np.sum(n_goal * (q[rows] - gap.mid), axis=1) <= 0.0
-    keep = ok & short & (rel - half >= 0.5 * math.pi)
+    keep = ok & short & (rel - half >= HALF_PI)
     if not np.count_nonzero(keep):
         return pick, False
     _, subgoal, gap_bounds, q_nav, p_nav = into
