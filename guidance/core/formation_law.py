@@ -43,7 +43,9 @@ Where this departs from or extends the spec (each found by a failing case, see c
   aircraft under control, all of it for the one meeting an arrived aircraft; once the
   navigation point has stopped, a pair that E5 will fly to their slots (both within
   `capture_r_m`, outside eq 10's domain) is judged along those pursuit paths, not the
-  straight line (separation.pursuit_miss);
+  straight line (separation.pursuit_miss); for the FW plant, behind another aircraft within
+  `sep_trail_m` through gaps whose wall both hold, a follower flies no faster than it
+  (separation.trail_speed_cap: a gap one aircraft wide leaves E4 no sideways);
 - D22 capture: while the slot lies inside the minimum turn circle, the FW flies straight
   (not while it separates from another aircraft, E4 or inside eq 10's domain);
   E5: within `capture_r_m` of the slot (and clear of obstacles, episodes and E4) it pursues
@@ -1726,6 +1728,7 @@ class GuidanceLaw:
         # CPA range; outside its domain the eq 10 force and its damping are exactly 0
         reach_u = prm.d_lim_u_m + prm.rho1_m
         separating = np.zeros(n, dtype=bool)  # E4 acting or inside the eq 10 domain
+        trail_cap: FloatArray | None = None  # E4 in trail: speed caps, None where none
         sep_side = state.sep_side  # E4 sides: pairs no longer in range drop theirs (below)
         if np.count_nonzero(sep_side):
             sep_side = np.zeros((n, n), dtype=np.intp)
@@ -1787,6 +1790,22 @@ class GuidanceLaw:
                 if latch:
                     sep_side = np.zeros((n, n), dtype=np.intp)
                     sep_side[ii, jj] = side_now
+                # E4 in trail (FW): only where two aircraft or more hold gaps. Not the
+                # leader: it paces the formation and makes row 1's choice (S6); held back
+                # behind uav1 it gave up the left gap for the right one in 2 of 2000 seeds
+                # with the wire's noise (followers only: in none of them; 1 of 2000 with
+                # 0.2 s stalls too)
+                if (
+                    prm.sep_trail_m > 0.0
+                    and self.plant == Plant.FW
+                    and np.count_nonzero(episode & (e1_pick[:, 0] == 0)) > 1
+                ):
+                    follower = episode.copy()
+                    follower[f.leader] = False
+                    trail_cap = sep.trail_speed_cap(
+                        duv, ii, jj, psi, v, e1_pick, episode, follower, prm.sep_trail_m,
+                        lim.v_min_m_s,
+                    )  # fmt: skip
                 in_eq10 = duv_z_le(duv, reach_u)  # pairs inside eq 10's domain
                 cap_r = prm.capture_r_m
                 if gamma_stopped and cap_r > 0.0 and self.plant == Plant.FW:
@@ -1888,6 +1907,8 @@ class GuidanceLaw:
                 self.control_dt_s / self._heading_gain,
                 self.control_dt_s / self._speed_gain,
             )
+            if trail_cap is not None:
+                speed = np.minimum(speed, trail_cap)
             if ltm_apf and prm.guard_react_s > 0.0 and pairs.k:
                 # E6: no heading into a limit circle too near to turn away from
                 heading, _, guard_latch = guard.guard_headings(

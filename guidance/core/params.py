@@ -148,6 +148,10 @@ class LawParams:
     # E4 right of way (robustness extension): the overtaking aircraft takes the whole
     # correction (formation_law, E4 share; S4's in-trail followers at the gap)
     sep_overtake: bool = True
+    # E4 in trail (robustness extension, ltm-apf FW only; separation.trail_speed_cap): a
+    # follower behind another aircraft within this distance, through gaps that share a wall,
+    # flies no faster than it; 0 disables
+    sep_trail_m: float = 1.5
     # E5 (extension, ltm-apf FW only): pure pursuit of the slot within this distance once the
     # reference has stopped (D22 capture); 0 disables (formation_law, FW kinematics)
     capture_r_m: float = 1.5
@@ -220,6 +224,10 @@ class LawParams:
             )
         if not (math.isfinite(self.sep_tau_s) and self.sep_tau_s >= 0.0):
             raise ValueError(f"LawParams.sep_tau_s must be finite and >= 0, got {self.sep_tau_s!r}")
+        if not (math.isfinite(self.sep_trail_m) and self.sep_trail_m >= 0.0):
+            raise ValueError(
+                f"LawParams.sep_trail_m must be finite and >= 0, got {self.sep_trail_m!r}"
+            )
         if not (math.isfinite(self.capture_r_m) and self.capture_r_m >= 0.0):
             raise ValueError(
                 f"LawParams.capture_r_m must be finite and >= 0, got {self.capture_r_m!r}"

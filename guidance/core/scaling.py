@@ -73,6 +73,7 @@ DIMENSIONS: dict[str, tuple[int, int]] = {
     "sep_latch": (0, 0),
     "sep_deadband_m": (1, 0),
     "sep_overtake": (0, 0),
+    "sep_trail_m": (1, 0),
     "capture_r_m": (1, 0),
     "e1_keep_side": (0, 0),
     "guard_react_s": (0, 1),

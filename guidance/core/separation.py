@@ -181,6 +181,53 @@ def separation_accel_sided(
     return out, side_out
 
 
+def trail_speed_cap(
+    duv: FloatArray,
+    ii: IntArray,
+    jj: IntArray,
+    psi: FloatArray,
+    v: FloatArray,
+    pick: IntArray,
+    episode: BoolArray,
+    capped: BoolArray,
+    d_trail_m: float,
+    v_min_m_s: float,
+) -> FloatArray:
+    """E4 in trail (extension, FW): per aircraft the speed it may fly behind another in a gap.
+
+    Pairs (ii[k], jj[k]) with duv[k] = q_i - q_j. Where both are in E1 episodes holding gaps
+    (pick kind 0: rows (0, a, b) of obstacle indices) that share a wall, j lies within
+    d_trail_m of i and within 60 deg of i's heading, and i may be held back (`capped`: the
+    law passes its followers), i flies no faster than j (nor slower than v_min). Returns
+    (N,) caps, +inf where none applies.
+
+    Why: a gap of S6 is 1.3 m wide within the safety margins, room for one aircraft abreast,
+    and four of the five take row 1's left one. Behind another in such a gap, consensus and
+    the navigation point pull a follower on, and E4 pushes it along the predicted miss,
+    sideways, where the walls are; along the gap, at the speed of the one ahead, is the way
+    through. Over 2000 seeds of S6 (the wire's noise with station keeping; with 0.2 s stalls
+    too; with a tick of age) the failing runs went from 18, 105 and 50 to 16, 93 and 41
+    (45 fixed, 22 broken) and the mean least separation rose in all three (bench/RESULTS.md).
+    """
+    n = psi.shape[0]
+    cap = np.full(n, np.inf)
+    if not ii.size or d_trail_m <= 0.0:
+        return cap
+    both = capped[ii] & episode[ii] & episode[jj] & (pick[ii, 0] == 0) & (pick[jj, 0] == 0)
+    if not np.count_nonzero(both):
+        return cap
+    a1, a2 = pick[ii, 1], pick[ii, 2]
+    b1, b2 = pick[jj, 1], pick[jj, 2]
+    shared = (a1 == b1) | (a1 == b2) | (a2 == b1) | (a2 == b2)
+    z = np.sqrt(duv[:, 0] ** 2 + duv[:, 1] ** 2)
+    # j ahead of i: q_j - q_i = -duv within 60 deg of i's heading
+    ahead = -(duv[:, 0] * np.cos(psi[ii]) + duv[:, 1] * np.sin(psi[ii])) >= 0.5 * z
+    k = both & shared & (z < d_trail_m) & (z > 0.0) & ahead
+    if np.count_nonzero(k):
+        np.minimum.at(cap, ii[k], np.maximum(v[jj[k]], v_min_m_s))
+    return cap
+
+
 def pairs_clear(q: FloatArray, p: FloatArray, horizon_s: float, d_m: float) -> bool:
     """Whether every pair of the (N, 2) positions q, velocities p stays d_m apart over the
     next horizon_s of straight flight (`cpa`): the moment to hand a fleet to the autopilots'

@@ -237,33 +237,51 @@ def pocket_s(run: Any) -> float:
 
 
 @pytest.mark.parametrize(
-    ("seed", "refinement", "late_after_s", "pocket_margin_s"),
+    ("seed", "refinement", "late_after_s", "pocket_margin_s", "base"),
     [
         # seed 232: uav3, pushed back from row 1's left gap by the leader, takes the o2-o6
         # gap from the pocket south of o2; in its mouth o6 leaves E1's +-90 deg view, the gap
         # shows as the open sector beyond o2, and without the refinement
         # (formation_law.keep_gap_out_of_view) o2's full push turns it back: it circled in
         # the pocket until 22.7 s (17.6 s in it, against 5.8 s)
-        pytest.param(232, "e1_gap_out_of_view", 18.0, 8.0, id="gap-out-of-view"),
+        pytest.param(232, "e1_gap_out_of_view", 18.0, 8.0, {}, id="gap-out-of-view"),
         # seed 82: uav3, latched right along o1's west face and flying east, loses the passage
         # it holds (the open sector beyond o3) from E1's view, which is centred on its goal
         # bearing, while it still flies toward it. Situation 3 then ranks the o2-o6 gap first,
         # 130 deg to its left: without the refinement (LawParams.e1_no_turn_back,
         # formation_law._held_ahead) it turns back into the pocket, circles there and is in
         # at 17.5 s (6.8 s in it, against 1.9 s); with it the held passage is found in the
-        # +-pi view (as the o3-o7 gap) and kept
-        pytest.param(82, "e1_no_turn_back", 16.0, 3.0, id="no-turn-back"),
+        # +-pi view (as the o3-o7 gap) and kept. Flown without E4 in trail (sep_trail_m),
+        # which came after it and reshuffled this seed (uav3 in at 13.25 s without the
+        # refinement); of 2000 seeds none shows this turn back as clearly with both on (in
+        # the 3 that the refinement takes from after 16 s to within 15 s, uav3's time in
+        # the pocket is the same either way)
+        pytest.param(82, "e1_no_turn_back", 16.0, 3.0, {"sep_trail_m": 0.0}, id="no-turn-back"),
     ],
 )
 def test_s6_pocket_orbit_mended_by_its_e1_refinement(
-    seed: int, refinement: str, late_after_s: float, pocket_margin_s: float
+    seed: int, refinement: str, late_after_s: float, pocket_margin_s: float, base: dict[str, Any]
 ) -> None:
     # a seed of `wirek` (the wire's noise, station keeping): in by 15 s with the refinement,
-    # uav3 late and longer in the pocket without it
+    # uav3 late and longer in the pocket without it (both on the law `base` changes)
     _, mission, plant, nav = next(c for c in LTM_CASES if c[0] == "S6")
-    kept = fly_noisy(mission, plant, nav, seed, **NOISE_SETTINGS["wirek"])
-    bare = fly_noisy(mission, plant, nav, seed, law={refinement: False}, **NOISE_SETTINGS["wirek"])
+    kept = fly_noisy(mission, plant, nav, seed, law=base, **NOISE_SETTINGS["wirek"])
+    bare = fly_noisy(
+        mission, plant, nav, seed, law={**base, refinement: False}, **NOISE_SETTINGS["wirek"]
+    )
     assert not acceptance_failures("S6", kept), acceptance_failures("S6", kept)
     late = bare.metrics["arrival_s"]["uav3"]
     assert late is None or late > late_after_s, late
     assert pocket_s(bare) > pocket_s(kept) + pocket_margin_s, (pocket_s(bare), pocket_s(kept))
+
+
+def test_s6_followers_held_in_trail_through_a_gap_keep_apart() -> None:
+    # seed 104 of `wirek` (the wire's noise, station keeping): with E4 in trail
+    # (LawParams.sep_trail_m, separation.trail_speed_cap) S6 meets its acceptance; without
+    # it uav2 runs up behind uav3 in row 1's right gap, the flight goes another way from there,
+    # and uav1 and uav3 touch south of o4 at 5.1 s (0.15 m against d_coll 0.2 m)
+    _, mission, plant, nav = next(c for c in LTM_CASES if c[0] == "S6")
+    held = fly_noisy(mission, plant, nav, 104, **NOISE_SETTINGS["wirek"])
+    free = fly_noisy(mission, plant, nav, 104, law={"sep_trail_m": 0.0}, **NOISE_SETTINGS["wirek"])
+    assert not acceptance_failures("S6", held), acceptance_failures("S6", held)
+    assert free.metrics["min_separation_m"] < 0.2 < held.metrics["min_separation_m"] - 0.3

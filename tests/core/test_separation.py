@@ -410,3 +410,105 @@ def test_loiter_entry_model_flies_what_the_simulator_flies(
     got = entry_miss(q, psi, v, centre)
     want = sim_loiter_min_distance(q, psi, v, centre, 0.75, 3.0)
     assert abs(got - want) < 0.05, (got, want)
+
+
+def _trail(
+    q: list[list[float]],
+    psi: list[float],
+    v: list[float],
+    pick: list[list[int]],
+    episode: list[bool],
+    d_trail: float = 1.5,
+    capped: list[bool] | None = None,
+) -> np.ndarray:
+    """sep.trail_speed_cap over every ordered pair of the aircraft given (all may be capped)."""
+    qa = np.array(q, float)
+    n = qa.shape[0]
+    ii, jj = (a.ravel() for a in np.meshgrid(np.arange(n), np.arange(n), indexing="ij"))
+    keep = ii != jj
+    ii, jj = ii[keep], jj[keep]
+    return sep.trail_speed_cap(
+        qa[ii] - qa[jj], ii, jj, np.array(psi, float), np.array(v, float),
+        np.array(pick, dtype=np.intp), np.array(episode, dtype=bool),
+        np.ones(n, dtype=bool) if capped is None else np.array(capped, dtype=bool), d_trail, 1.0,
+    )  # fmt: skip
+
+
+def test_in_trail_behind_another_in_a_gap_whose_wall_both_hold_flies_no_faster() -> None:
+    # aircraft 0 flies east at 3 m/s, 1 m behind aircraft 1 (1.5 m/s); 0 holds the gap of
+    # obstacles 0 and 1, 1 the gap of obstacles 1 and 3 (beyond it, sharing the wall 1)
+    q, psi, pick, ep = [[0.0, 0.0], [1.0, 0.1]], [0.0, 0.0], [[0, 0, 1], [0, 3, 1]], [True, True]
+    cap = _trail(q, psi, [3.0, 1.5], pick, ep)
+    assert cap[0] == 1.5
+    assert cap[1] == np.inf  # the one ahead is not held back by the one behind
+    # never below v_min (1 m/s): the one ahead at 0.6 m/s caps it at 1.0
+    assert _trail(q, psi, [3.0, 0.6], pick, ep)[0] == 1.0
+    # of two ahead, the slower
+    cap3 = _trail(
+        [[0.0, 0.0], [1.0, 0.1], [0.8, -0.3]], [0.0, 0.0, 0.0], [3.0, 1.5, 1.2],
+        [[0, 0, 1], [0, 1, 0], [0, 0, 2]], [True, True, True],
+    )  # fmt: skip
+    assert cap3[0] == 1.2
+    # one the caller does not let be held back (the law: its leader) is not
+    assert _trail(q, psi, [3.0, 1.5], pick, ep, capped=[False, True])[0] == np.inf
+
+
+@pytest.mark.parametrize(
+    ("q1", "pick1", "episode1", "d_trail", "why"),
+    [
+        ([1.0, 0.1], [0, 4, 5], True, 1.5, "no wall in common"),
+        ([1.0, 0.1], [1, -1, 1], True, 1.5, "an open sector, not a gap"),
+        ([1.0, 0.1], [0, 1, 3], False, 1.5, "not in an E1 episode"),
+        ([1.6, 0.0], [0, 1, 3], True, 1.5, "beyond d_trail"),
+        ([0.5, 1.0], [0, 1, 3], True, 1.5, "abeam: 63 deg off the heading"),
+        ([-1.0, 0.0], [0, 1, 3], True, 1.5, "behind"),
+        ([1.0, 0.1], [0, 1, 3], True, 0.0, "the rule off"),
+    ],
+)
+def test_in_trail_caps_nothing_outside_its_case(
+    q1: list[float], pick1: list[int], episode1: bool, d_trail: float, why: str
+) -> None:
+    cap = _trail([[0.0, 0.0], q1], [0.0, 0.0], [3.0, 1.5], [[0, 0, 1], pick1], [True, episode1],
+                 d_trail)  # fmt: skip
+    assert cap[0] == np.inf, why
+
+
+def test_the_law_holds_a_follower_behind_another_in_a_gap_and_never_the_leader(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # S6 without noise: four aircraft take row 1's left gap. Every cap the law asks for is
+    # flown (the commanded speed is at most the cap), some follower is held back below the
+    # speed it would have been sent, and the leader never is
+    sc = load_mission(Path(__file__).resolve().parents[2] / "missions" /
+                      "paper-fig13-multi-obstacle.yaml").to_scenario()  # fmt: skip
+    caps: list[np.ndarray] = []
+    real_cap = sep.trail_speed_cap
+    real_tick = GuidanceLaw.tick
+    flown: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def spy_cap(*args: object) -> np.ndarray:
+        cap = real_cap(*args)  # type: ignore[arg-type]
+        caps.append(cap.copy())
+        return cap
+
+    def spy_tick(self: GuidanceLaw, *args: object, **kw: object) -> object:
+        before = len(caps)
+        state, out = real_tick(self, *args, **kw)  # type: ignore[arg-type]
+        if len(caps) > before:
+            flown.append((caps[-1], np.array(out.setpoint.speed_m_s)))
+        return state, out
+
+    monkeypatch.setattr(sep, "trail_speed_cap", spy_cap)
+    monkeypatch.setattr(GuidanceLaw, "tick", spy_tick)
+    m = compute_metrics(sc, simulate(sc))
+    assert m["reached"] and not m["collisions"], m["collisions"]
+    held = [(cap, speed) for cap, speed in flown if np.any(np.isfinite(cap))]
+    assert len(held) >= 5, len(held)
+    leader = sc.formation.leader
+    assert all(cap[leader] == np.inf for cap, _ in flown)
+    for cap, speed in held:
+        assert np.all(speed <= cap + 1e-12), (cap, speed)
+    # and the rule changes the flight: off, the speeds flown are others
+    off = replace(sc, params=replace(sc.params, sep_trail_m=0.0))
+    monkeypatch.setattr(GuidanceLaw, "tick", real_tick)
+    assert not np.array_equal(simulate(off).q, simulate(sc).q)
