@@ -1791,10 +1791,10 @@ class GuidanceLaw:
                     sep_side = np.zeros((n, n), dtype=np.intp)
                     sep_side[ii, jj] = side_now
                 # E4 in trail (FW): only where two aircraft or more hold gaps. Not the
-                # leader: it paces the formation and makes row 1's choice (S6); held back
-                # behind uav1 it gave up the left gap for the right one in 2 of 2000 seeds
-                # with the wire's noise (followers only: in none of them; 1 of 2000 with
-                # 0.2 s stalls too)
+                # leader: it paces the formation and makes row 1's choice (S6). Held back
+                # behind uav1, it gave up the left gap for the right one in 2 of 2000 seeds
+                # with the wire's noise; with followers only held back, in none (and in 1
+                # of 2000 with 0.2 s stalls too)
                 if (
                     prm.sep_trail_m > 0.0
                     and self.plant == Plant.FW

@@ -210,10 +210,9 @@ def field_clearance(keep_side: bool, hold: bool = False) -> float:
     mission = Path(__file__).resolve().parents[2] / "missions" / "paper-fig8-obstacles.yaml"
     base = load_mission(mission).to_scenario()
     obstacles = Obstacles(np.array(FIELD[0]), np.array(FIELD[1]))
-    # the passage hysteresis (formation_law._hold_passage) also avoids this flip: off here
-    # (a ratio no passage can meet) unless asked, so the side rule is tested by itself
-    # (a ratio no passage can meet) unless asked, and so does counting the gap straight ahead
-    # on the latched side (e1_gap_ahead), so the side rule is tested by itself
+    # the passage hysteresis (formation_law._hold_passage) also avoids this flip, and so does
+    # counting the gap straight ahead on the latched side (e1_gap_ahead): both off here (a
+    # ratio no passage can meet) unless asked, so the side rule is tested by itself
     extra = {} if hold else {"e1_hold_ratio": math.inf}
     prm = replace(base.params, e1_keep_side=keep_side, e1_gap_ahead=hold, extra=extra)
     sc = replace(base, obstacles=obstacles, params=prm)
