@@ -1798,6 +1798,7 @@ class GuidanceLaw:
                 if (
                     prm.sep_trail_m > 0.0
                     and self.plant == Plant.FW
+                    and np.count_nonzero(episode) > 1  # (one call where nobody is in one)
                     and np.count_nonzero(episode & (e1_pick[:, 0] == 0)) > 1
                 ):
                     follower = episode.copy()
