@@ -2201,11 +2201,11 @@ class GuidanceLaw:
             r and s != 0 and c >= 0 and cs != s
             for r, s, c, cs in zip(rl, sl, chl, csl, strict=True)
         ]
-        turns = [False] * n  # as `back` in `_choose`
+        back = [False] * n  # flips that turn back, as in `_choose`
         if prm.e1_keep_side and any(flips) and pairs.k:
             if prm.e1_no_turn_back and held is not None:
                 dl = cr.direction
-                turns = [
+                back = [
                     f and held[i][0] >= 0 and abs(wrap_float(dl[chl[i]] - hl[i])) > HALF_PI
                     for i, f in enumerate(flips)
                 ]
@@ -2213,27 +2213,27 @@ class GuidanceLaw:
                 np.array(flips), np.array(cr.direction), np.array(chl, dtype=np.intp), q, psi,
                 pairs, centre, d_lim,
             ).tolist()  # fmt: skip
-            turns = [b and not f for b, f in zip(turns, flips, strict=True)]
-            flips = [b or f for b, f in zip(turns, flips, strict=True)]
+            back = [t and not f for t, f in zip(back, flips, strict=True)]
+            flips = [t or f for t, f in zip(back, flips, strict=True)]
         else:
             flips = [False] * n
         retry = [r and (c < 0 or f) for r, c, f in zip(rl, chl, flips, strict=True)]
         if not any(retry):
             return chl, csl, cr
-        back = find(retry, math.pi)
-        ch2, cs2 = avs.select_rows(back, n, hl, pr, sl, prm.tie_tolerance, prm.e1_gap_ahead)
-        if not back.aircraft:  # no row of ch2 is >= 0: nothing changes
+        wide = find(retry, math.pi)
+        ch2, cs2 = avs.select_rows(wide, n, hl, pr, sl, prm.tie_tolerance, prm.e1_gap_ahead)
+        if not wide.aircraft:  # no row of ch2 is >= 0: nothing changes
             return chl, csl, cr
         off = len(cr.aircraft)
         cr = avs.CandidateRows(
-            cr.aircraft + back.aircraft, cr.kind + back.kind, cr.direction + back.direction,
-            cr.p + back.p, cr.subgoal + back.subgoal, cr.admissible + back.admissible,
-            cr.bounds + back.bounds, cr.width + back.width, cr.edge + back.edge,
+            cr.aircraft + wide.aircraft, cr.kind + wide.kind, cr.direction + wide.direction,
+            cr.p + wide.p, cr.subgoal + wide.subgoal, cr.admissible + wide.admissible,
+            cr.bounds + wide.bounds, cr.width + wide.width, cr.edge + wide.edge,
         )  # fmt: skip
         for i in range(n):
-            if turns[i]:  # a turn back gives way only to the held passage (as in `_choose`)
-                assert held is not None  # (turns is set only with it)
-                r = _held_ahead(back, i, hl[i], pr[i], held[i])
+            if back[i]:  # a turn back gives way only to the held passage (as in `_choose`)
+                assert held is not None  # (back is set only with it)
+                r = _held_ahead(wide, i, hl[i], pr[i], held[i])
                 if r >= 0:
                     chl[i], csl[i] = r + off, sl[i]
             elif retry[i] and ch2[i] >= 0 and (chl[i] < 0 or cs2[i] == sl[i]):
