@@ -97,8 +97,8 @@ from guidance.core import obstacle_guard as guard
 from guidance.core import separation as sep
 from guidance.core.kinematics import (
     Setpoint,
+    TurnLead,
     inner_loop_gain,
-    saturate,
     turn_rate_limit,
     wrap,
     wrap_float,
@@ -300,7 +300,7 @@ def fw_command(
     capture_r_m: float,
     goal_reach_m: float,
     limits: Limits,
-    lead_h: float,
+    turn: TurnLead,
     lead_v: float,
 ) -> tuple[FloatArray, FloatArray]:
     """Eqs 16-18 for the FW plant: the heading and speed setpoints of u (with D22 and E5).
@@ -311,20 +311,24 @@ def fw_command(
     inside the turn circle, `unreachable_by_turning`; with reach_m = goal_reach_m where E5
     can pursue) and, for capture_r_m > 0, E5 (below);
     then the setpoint that makes the inner loop fly n over one period (kinematics module:
-    lead_h, lead_v = T / inner-loop gain). Aircraft not under control keep psi and v_eff.
+    `turn` inverts the heading loop up to its saturation, lead_v = T / inner-loop gain).
+    Aircraft not under control keep psi and v_eff.
     Up to _SMALL_FLEET_N aircraft in plain floats (`_fw_command_small`, bit for bit).
     """
     if q.shape[0] <= _SMALL_FLEET_N:
         return _fw_command_small(
             u, q, psi, v, cos_sin, goals, to_goal, dist_goal, ctrl, episode, repelled,
-            separating, gamma_stopped, capture_r_m, goal_reach_m, limits, lead_h, lead_v,
+            separating, gamma_stopped, capture_r_m, goal_reach_m, limits, turn, lead_v,
         )  # fmt: skip
     c, s = cos_sin
     lim = limits
     v_eff = np.minimum(np.maximum(v, lim.v_min_m_s), lim.v_max_m_s)
     n_v = u[:, 0] * c + u[:, 1] * s
     n_psi = (u[:, 1] * c - u[:, 0] * s) / v_eff
-    n_v, n_psi = saturate(n_v, n_psi, v_eff, lim)
+    n_v = np.minimum(np.maximum(n_v, -lim.a_t_max_m_s2), lim.a_t_max_m_s2)  # eq 18
+    w_lim = turn_rate_limit(v_eff, lim)
+    n_psi = np.minimum(np.maximum(n_psi, -w_lim), w_lim)
+    heading: FloatArray | None = None
     if gamma_stopped:
         # (not while separating from another aircraft, E4 or inside eq 10's domain: flying
         # straight then overrode the push away, and two aircraft station keeping at
@@ -356,10 +360,15 @@ def fw_command(
             pursue &= dist_goal < capture_r_m
             if np.count_nonzero(pursue):
                 off = wrap(np.arctan2(to_goal[:, 1], to_goal[:, 0]) - psi)
-                w_lim = turn_rate_limit(v_eff, lim)
-                n_pur = np.clip(off / lead_h, -w_lim, w_lim)
+                n_pur = np.clip(off / turn.lead_s, -w_lim, w_lim)
                 n_psi = np.where(pursue, n_pur, n_psi)
-    heading = wrap(psi + n_psi * lead_h)
+                # the pursuer flies the full rate the reach test assumes (TurnLead: the
+                # linear step flew 105 of 115 deg/s at 1 m/s, a 0.54 m circle round
+                # the slot, and an ArduPlane flight orbited its slot at 0.52-0.57 m)
+                step = np.where(pursue, turn.steps(n_pur, w_lim), n_psi * turn.lead_s)
+                heading = wrap(psi + step)
+    if heading is None:
+        heading = wrap(psi + n_psi * turn.lead_s)
     if not all_ctrl:
         heading = np.where(ctrl, heading, psi)
     speed = np.minimum(
@@ -566,7 +575,7 @@ def _fw_command_small(
     capture_r_m: float,
     goal_reach_m: float,
     limits: Limits,
-    lead_h: float,
+    turn: TurnLead,
     lead_v: float,
 ) -> tuple[FloatArray, FloatArray]:
     """`fw_command` in plain floats, bit for bit, for a small fleet (~50 numpy calls fewer).
@@ -616,6 +625,7 @@ def _fw_command_small(
         w = w_n if w_n < w else w
         n_psi = (uy * ci - ux * si) / ve
         n_psi = -w if n_psi < -w else (w if n_psi > w else n_psi)
+        pursued = False
         if gamma_stopped and free[i]:
             r_turn = ve / w
             (qx, qy), (gx, gy) = ql[i], gl[i]
@@ -630,10 +640,13 @@ def _fw_command_small(
             if ox * ox + oy * oy < rr * rr:
                 n_psi = 0.0
             elif off is not None and near is not None and near[i]:
-                o = wrap_float(off[i]) / lead_h
+                o = wrap_float(off[i]) / turn.lead_s
                 n_psi = -w if o < -w else (w if o > w else o)
+                pursued = True
         if ctl[i]:
-            heading[i] = wrap_float(psl[i] + n_psi * lead_h)
+            heading[i] = wrap_float(
+                psl[i] + (turn.step(n_psi, w) if pursued else n_psi * turn.lead_s)
+            )
             sp = ve + n_v * lead_v
         else:
             heading[i] = psl[i]
@@ -1284,6 +1297,7 @@ class GuidanceLaw:
         self.altitude_m = float(altitude_m)
         self._heading_gain = inner_loop_gain(control_dt_s, tau_heading_s, inner_dt_s)
         self._speed_gain = inner_loop_gain(control_dt_s, tau_speed_s, inner_dt_s)
+        self._turn = TurnLead.build(control_dt_s, tau_heading_s, inner_dt_s)
         self._window = esc.window_ticks(params.t_w_s, control_dt_s)
         self._lambda_tick = esc.lambda_per_tick(params.lambda_literal_m, control_dt_s)
         self._persist = esc.persist_ticks(params.literal_persist_steps, control_dt_s)
@@ -1905,7 +1919,7 @@ class GuidanceLaw:
                 prm.capture_r_m if ltm_apf else 0.0,
                 prm.r_goal_m if ltm_apf and prm.capture_r_m > 0.0 else 0.0,
                 lim,
-                self.control_dt_s / self._heading_gain,
+                self._turn,
                 self.control_dt_s / self._speed_gain,
             )
             if trail_cap is not None:

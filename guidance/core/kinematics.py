@@ -8,12 +8,14 @@ period T, a first-order loop closes the fraction (1 - r) of the commanded step, 
 r = exp(-T/tau) (continuous) or (1 - dt/tau)^(T/dt) (the simulator's Euler loop of step dt).
 Commanding heading = psi + n_psi * T / (1 - r) therefore makes the heading change over the
 period equal n_psi * T, as the spec's integration does; likewise for speed. Within the
-period the turn rate is front-loaded (not constant), and when the inner loop saturates the
-turn falls a few per cent short; the next tick corrects it.
+period the turn rate is front-loaded (not constant). Where the inner loop saturates, the
+linear step falls short, and at omega_lim no later tick can make it up: `TurnLead` inverts
+the saturated loop for the heading channel (the speed channel keeps the linear step).
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -263,6 +265,75 @@ def inner_loop_gain(control_dt_s: float, tau_s: float, inner_dt_s: float | None 
     steps = max(1, round(control_dt_s / inner_dt_s))
     factor = 1.0 - min(1.0, inner_dt_s / tau_s)
     return 1.0 - factor**steps
+
+
+@dataclass(frozen=True, slots=True)
+class TurnLead:
+    """The heading step that makes a rate-limited first-order loop turn n_psi T in one period.
+
+    Eq 16's n_psi flown through the inner loop (module docstring). Below the loop's
+    saturation the step is n_psi T / gain (`lead_s`). Above it the loop turns at omega_lim
+    for part of the period and first-order after, so the linear step falls short: at
+    |n_psi| = omega_lim by 8 % (105 deg/s flown of 115 at 1 m/s, T = 0.05 s, tau = 0.05 s,
+    a 0.54 m circle for a 0.5 m one), and the next tick cannot make it up. ArduPlane's
+    S6 flight then orbited its slot at 0.52-0.57 m, never within r_goal = 0.5 m (D22's
+    reach test assumed the full rate). Above saturation the step is therefore the inverse
+    of the loop's turn, piecewise linear between `knees`: with k of the m inner steps
+    saturated (step dt, f = 1 - dt/tau, A_k = 1 - f^(m-k)) the loop turns
+    k w dt + (e - k w dt) A_k for a step e, and e = w (tau + T - dt) turns the full w T.
+    Exact for the simulator's Euler loop; for a continuous loop (inner_dt None) m = 64
+    steps of decay exp(-dt/tau), exact at the knees.
+    """
+
+    lead_s: float  # T / gain: the linear regime, as setpoint_from_overload
+    period_s: float  # T
+    knees: tuple[float, ...]  # delta_k = |n_psi| T / w where k + 1 steps start saturating
+    sat_s: tuple[float, ...]  # k dt, k = 0..m-1
+    inv_a: tuple[float, ...]  # 1 / A_k (k = 0 is never used: k >= 1 above the first knee)
+    _arrays: tuple[FloatArray, FloatArray, FloatArray]  # the three tuples, for `steps`
+
+    @classmethod
+    def build(cls, control_dt_s: float, tau_s: float, inner_dt_s: float | None = None) -> TurnLead:
+        gain = inner_loop_gain(control_dt_s, tau_s, inner_dt_s)
+        if inner_dt_s is None:
+            m = 64
+            dt = control_dt_s / m
+            tau, f = tau_s, math.exp(-dt / tau_s)
+        else:
+            m = max(1, round(control_dt_s / inner_dt_s))
+            dt = inner_dt_s
+            tau = max(tau_s, dt)  # the simulator's loop (vehicle_sim.world.fw_steps)
+            f = 1.0 - min(1.0, dt / tau)
+        a = [1.0 - f ** (m - k) for k in range(m)]
+        knees = tuple(k * dt + tau * a[k] for k in range(m))
+        sat_s = tuple(k * dt for k in range(m))
+        inv_a = tuple(1.0 / x if x > 0.0 else math.inf for x in a)
+        arrays = (np.array(knees), np.array(sat_s), np.array(inv_a))
+        return cls(control_dt_s / gain, control_dt_s, knees, sat_s, inv_a, arrays)
+
+    def steps(self, n_psi: FloatArray, w_lim: FloatArray) -> FloatArray:
+        """heading - psi for turn rates n_psi (|n_psi| <= w_lim, eq 18), per aircraft."""
+        step = n_psi * self.lead_s
+        d = np.abs(n_psi) * (self.period_s / w_lim)
+        sat = d > self.knees[0]
+        if not np.count_nonzero(sat):
+            return step
+        knees, sat_s, inv_a = self._arrays
+        ds = d[sat]
+        k = np.minimum(np.searchsorted(knees, ds), knees.shape[0] - 1)
+        ks = sat_s[k]
+        e = w_lim[sat] * (ks + (ds - ks) * inv_a[k])
+        step[sat] = np.copysign(e, n_psi[sat])
+        return step
+
+    def step(self, n_psi: float, w_lim: float) -> float:
+        """`steps` for one aircraft in plain floats, bit for bit."""
+        d = abs(n_psi) * (self.period_s / w_lim)
+        if not d > self.knees[0]:
+            return n_psi * self.lead_s
+        k = min(bisect.bisect_left(self.knees, d), len(self.knees) - 1)
+        ks = self.sat_s[k]
+        return math.copysign(w_lim * (ks + (d - ks) * self.inv_a[k]), n_psi)
 
 
 @dataclass(frozen=True, slots=True)

@@ -250,13 +250,14 @@ def pocket_s(run: Any) -> float:
         # bearing, while it still flies toward it. Situation 3 then ranks the o2-o6 gap first,
         # 130 deg to its left: without the refinement (LawParams.e1_no_turn_back,
         # formation_law._held_ahead) it turns back into the pocket, circles there and is in
-        # at 17.5 s (6.8 s in it, against 1.9 s); with it the held passage is found in the
+        # at 15.6 s (6.8 s in it, against 1.9 s; 17.5 s before E5 pursued at the full turn
+        # rate, kinematics.TurnLead); with it the held passage is found in the
         # +-pi view (as the o3-o7 gap) and kept. Flown without E4 in trail (sep_trail_m),
         # which came after it and reshuffled this seed (uav3 in at 13.25 s without the
         # refinement); of 2000 seeds none shows this turn back as clearly with both on (in
         # the 3 that the refinement takes from after 16 s to within 15 s, uav3's time in
         # the pocket is the same either way)
-        pytest.param(82, "e1_no_turn_back", 16.0, 3.0, {"sep_trail_m": 0.0}, id="no-turn-back"),
+        pytest.param(82, "e1_no_turn_back", 15.0, 3.0, {"sep_trail_m": 0.0}, id="no-turn-back"),
     ],
 )
 def test_s6_pocket_orbit_mended_by_its_e1_refinement(

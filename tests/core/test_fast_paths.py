@@ -23,6 +23,7 @@ import pytest
 from guidance.core import avoidance_strategy as avs
 from guidance.core import formation_law as fl
 from guidance.core import light_transmission as lt
+from guidance.core.kinematics import TurnLead
 from vehicle_sim.world import AirframeLimits, ObstacleField, PlantState, contacts, fw_step, fw_steps
 
 CAND_FIELDS = (
@@ -391,6 +392,13 @@ def _bits(a: np.ndarray) -> bytes:
     return a.dtype.str.encode() + str(a.shape).encode() + a.tobytes()
 
 
+def turn_lead(rng: np.random.Generator) -> TurnLead:
+    """A heading loop of random period, time constant and inner step (or a continuous one)."""
+    period = float(rng.choice([0.02, 0.05, 0.1]))
+    inner = [None, period, period / 5.0, period / 3.0][int(rng.integers(4))]
+    return TurnLead.build(period, float(rng.uniform(0.005, 0.2)), inner)
+
+
 def test_small_fw_command_equals_vectorised_on_random_states(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
@@ -420,7 +428,7 @@ def test_small_fw_command_equals_vectorised_on_random_states(
             u, q, psi, v, (np.cos(psi), np.sin(psi)), goals, to_goal, dist_goal, ctrl,
             bool(ctrl.all()), *flags, bool(rng.random() < 0.8),
             float(rng.choice([0.0, 1.5, 4.0])), float(rng.choice([0.0, 0.0, 0.5, 2.0])), lim,
-            float(rng.uniform(0.03, 0.2)), float(rng.uniform(0.03, 0.2)),
+            turn_lead(rng), float(rng.uniform(0.03, 0.2)),
         )  # fmt: skip
         got = fl.fw_command(*args)
         with monkeypatch.context() as mp:

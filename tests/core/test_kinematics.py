@@ -239,3 +239,63 @@ def test_predict_through_setpoints_turns_at_the_rate_limit() -> None:
         np.full((1, 1), 3.0), np.full((1, 1), 2.0), lim, 0.01,
     )  # fmt: skip
     assert psi[0] == pytest.approx(0.4) and v[0] == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize(("tau", "dt"), [(0.05, 0.01), (0.02, 0.01), (0.05, 0.05), (0.05, 0.025)])
+@pytest.mark.parametrize("v", [1.0, 3.0, 6.5])
+def test_turn_lead_flies_the_requested_turn_up_to_the_limit(
+    tau: float, dt: float, v: float
+) -> None:
+    # through vehicle_sim's inner loop (first-order, tau, saturated at omega_lim(v)) over one
+    # control period the heading turns n_psi T, as the spec's integration does, at any
+    # fraction of the limit; the linear step n_psi T / gain falls short above about 2/3 of
+    # it, and 8 % short at the limit for the bundled airframe at 1 m/s
+    T = 0.05
+    af = replace(AirframeLimits(), tau_heading_s=tau, tau_speed_s=tau)
+    lim = replace(LIM, tau_heading_s=tau, tau_speed_s=tau)
+    turn = km.TurnLead.build(T, tau, dt)
+    w = km.turn_rate_limit(np.array([v]), lim)
+    for frac in (-1.0, -0.8, 0.3, 0.6, 0.7, 0.85, 0.95, 1.0):
+        n_psi = w * frac
+        step = turn.steps(n_psi, w)
+        assert turn.step(float(n_psi[0]), float(w[0])) == step[0]  # the float path, bit for bit
+        state = PlantState.initial(np.zeros((1, 2)), np.array([0.3]), np.array([v]))
+        state = fw_steps(state, state.psi + step, state.v, state.alt, af, dt, round(T / dt))
+        assert state.psi[0] - 0.3 == pytest.approx(n_psi[0] * T, rel=1e-9, abs=1e-12)
+
+
+def test_the_linear_step_flies_the_full_rate_8_per_cent_short() -> None:
+    # why TurnLead exists: n_psi T / gain at n_psi = omega_lim (1 m/s, the bundled airframe)
+    # turns 0.919 of omega_lim T per period, a 0.544 m circle where R_min = r_goal = 0.5 m
+    turn = km.TurnLead.build(0.05, 0.05, 0.01)
+    w = km.turn_rate_limit(np.array([1.0]), LIM)
+    state = PlantState.initial(np.zeros((1, 2)), np.array([0.3]), np.array([1.0]))
+    state = fw_steps(
+        state, state.psi + w * turn.lead_s, state.v, state.alt, AirframeLimits(), 0.01, 5
+    )
+    assert (state.psi[0] - 0.3) / (w[0] * 0.05) == pytest.approx(0.919, abs=0.002)
+
+
+def test_turn_lead_of_a_continuous_loop_is_within_a_per_cent_of_it() -> None:
+    # inner_dt None: the loop is continuous (here a 1000-step Euler loop); the step is exact
+    # at its knees and linear between them
+    T, tau = 0.05, 0.05
+    turn = km.TurnLead.build(T, tau)
+    af = AirframeLimits()
+    w = km.turn_rate_limit(np.array([1.0]), LIM)
+    for frac in (0.5, 0.7, 0.8, 0.9, 1.0):
+        state = PlantState.initial(np.zeros((1, 2)), np.array([0.0]), np.array([1.0]))
+        state = fw_steps(state, turn.steps(w * frac, w), state.v, state.alt, af, T / 1000, 1000)
+        assert state.psi[0] == pytest.approx(w[0] * frac * T, rel=0.01)
+    assert turn.steps(w * 0.5, w)[0] == w[0] * 0.5 * turn.lead_s  # below the knee: linear
+
+
+def test_turn_lead_is_the_linear_step_below_saturation_and_odd() -> None:
+    turn = km.TurnLead.build(0.05, 0.05, 0.01)
+    w = np.full(4, 2.0)
+    n_psi = np.array([0.0, 0.5, -0.5, 1.2])  # below the first knee: |n_psi| T / w <= tau gain
+    assert np.array_equal(turn.steps(n_psi, w), n_psi * turn.lead_s)
+    hi = np.array([1.9, -1.9, 2.0, -2.0])
+    assert np.array_equal(turn.steps(hi, w), -turn.steps(-hi, w))
+    # the full rate needs the loop saturated all period: e = w (tau + T - dt)
+    assert turn.steps(np.array([2.0]), np.array([2.0]))[0] == pytest.approx(2.0 * 0.09)

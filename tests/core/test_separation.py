@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from guidance.core import separation as sep
 from guidance.core.formation_law import GuidanceLaw
-from guidance.core.kinematics import turn_rate_limit
+from guidance.core.kinematics import TurnLead, turn_rate_limit
 from guidance.core.params import LawParams, Limits, Method, NavMode, Plant
 from guidance.core.scenario import Formation, Obstacles, Scenario, StartState
 from guidance.core.separation import cpa, pairs_clear, pursuit_miss, separation_accel
@@ -181,10 +181,56 @@ def test_e5_pursuit_turns_at_the_full_rate_toward_a_slot_outside_the_turn_circle
     off = law(Method.LTM_APF, capture_r_m=0.0)
     _, a = on.tick(on.initial_state(q, 0.0), q, psi, v, Obstacles.none(), 0.0)
     _, b = off.tick(off.initial_state(q, 0.0), q, psi, v, Obstacles.none(), 0.0)
-    lead = 0.05 / on._heading_gain
     w_lim = 1.0 / Limits().r_min_m  # v / R_min at 1 m/s
-    assert a.setpoint.heading_rad[0] == pytest.approx(w_lim * lead)
+    step = on._turn.steps(np.array([w_lim]), np.array([w_lim]))[0]
+    assert a.setpoint.heading_rad[0] == pytest.approx(step)
+    # the step holds the inner loop at the full rate for the period: beyond n_psi T / gain,
+    # which flies 8 % short of it (kinematics.TurnLead)
+    assert step > w_lim * on._turn.lead_s
     assert a.setpoint.heading_rad[0] > b.setpoint.heading_rad[0]
+
+
+def pursuit_closest(turn: TurnLead | None, beyond_m: float, seconds: float = 8.0) -> float:
+    """E5 pursuit from the edge of a slot's minimum turn circle, through vehicle_sim's loop.
+
+    The aircraft flies east at v_min = 1 m/s from (0, 0); its left turn circle (R_min = 0.5 m)
+    is centred at (0, 0.5), and the slot lies `beyond_m` north of that centre, so it is within
+    reach (D22's wide test: the circle passes within r_goal of it) and pursuit turns at the
+    full rate. Returns the closest approach to the slot after the first 0.5 s.
+    """
+    from guidance.core.formation_law import fw_command
+    from vehicle_sim.world import AirframeLimits, PlantState, fw_steps
+
+    lim, prm, T, dt = Limits(), LawParams(), 0.05, 0.01
+    lead = TurnLead.build(T, lim.tau_heading_s, dt)
+    goal = np.array([[0.0, 0.5 + beyond_m]])
+    plant = PlantState.initial(np.zeros((1, 2)), np.zeros(1), np.ones(1))
+    flags = np.zeros(1, dtype=bool)
+    closest = math.inf
+    for k in range(round(seconds / T)):
+        to_goal = goal - plant.q
+        dist = np.hypot(to_goal[:, 0], to_goal[:, 1])
+        if k * T >= 0.5:
+            closest = min(closest, float(dist[0]))
+        c, s = np.cos(plant.psi), np.sin(plant.psi)
+        heading, speed = fw_command(
+            np.zeros((1, 2)), plant.q, plant.psi, plant.v, (c, s), goal, to_goal, dist,
+            ~flags, True, flags, flags, flags, True, prm.capture_r_m, prm.r_goal_m, lim,
+            lead if turn is None else turn, lead.lead_s,
+        )  # fmt: skip
+        plant = fw_steps(plant, heading, speed, plant.alt, AirframeLimits(), dt, 5)
+    return closest
+
+
+def test_e5_pursuit_at_the_full_rate_enters_r_goal_from_its_turn_circle() -> None:
+    # the ArduPlane S6 flight that circled its slot at 0.52-0.57 m for 31 s: pursuit at the
+    # full rate on the linear heading step flies a 0.544 m circle, not the 0.5 m one the reach
+    # test assumes, so a slot at the centre of that circle is never within r_goal
+    r_goal = LawParams().r_goal_m
+    assert pursuit_closest(None, 0.044) < r_goal - 0.03  # [0.456]
+    assert pursuit_closest(None, 0.0) < r_goal  # the circle itself [0.495]
+    linear = linear_lead(TurnLead.build(0.05, Limits().tau_heading_s, 0.01))
+    assert pursuit_closest(linear, 0.044) > r_goal + 0.03  # the orbit, for 7.5 s [0.537]
 
 
 # Field 0 of bench/bench_montecarlo.py (seed 0), taken again after the E1 passage fixes of
@@ -308,7 +354,18 @@ def test_pursuit_miss_clears_the_station_keepers_that_the_straight_cpa_does_not(
     assert miss[0] >= LawParams().sep_d_m  # along their circles they clear sep_d
 
 
-def keepers_s_min(monkeypatch: pytest.MonkeyPatch, judge_arcs: bool) -> float:
+def linear_lead(turn: TurnLead) -> TurnLead:
+    """The heading step n_psi T / gain at every rate: the setpoint before TurnLead, whose
+    pursuit at the full rate flew 8 % short of it (the recording below was flown so)."""
+    inf = math.inf
+    return TurnLead(turn.lead_s, turn.period_s, (inf,), (0.0,), (inf,), tuple(
+        np.array([x]) for x in (inf, 0.0, inf)
+    ))  # type: ignore[arg-type]  # fmt: skip
+
+
+def keepers_s_min(
+    monkeypatch: pytest.MonkeyPatch, judge_arcs: bool, full_rate: bool = True
+) -> float:
     """Closed loop of the S6 mission's law at its target (navigation point stopped, station
     keeping as in the service) from the recorded geometry, on vehicle_sim's plant for 3 s."""
     from vehicle_sim.world import PlantState, fw_steps
@@ -319,6 +376,8 @@ def keepers_s_min(monkeypatch: pytest.MonkeyPatch, judge_arcs: bool) -> float:
     sc = load_mission(mission).to_scenario(navigation=NavMode.STATIC)
     air = airframe_limits(sc)
     lw = make_law(sc, air, keep_arrived=True)
+    if not full_rate:
+        lw._turn = linear_lead(lw._turn)
     dt = sc.physics_dt_s
     steps = round(1.0 / (sc.control_rate_hz * dt))
     q, psi, v = (np.array(a) for a in S6_KEEPERS)
@@ -339,7 +398,12 @@ def test_station_keepers_judged_along_their_arcs_keep_apart(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     assert keepers_s_min(monkeypatch, True) >= LawParams().sep_d_m  # [0.82]
-    assert keepers_s_min(monkeypatch, False) < 0.2  # d_coll: the recorded contact [0.145]
+    # either mend alone keeps them apart: the arcs judged, or the circles flown at the rate
+    # pursuit_miss assumes (once patched in, the straight-line E4 stays for the rest)
+    assert keepers_s_min(monkeypatch, True, full_rate=False) >= LawParams().sep_d_m  # [0.82]
+    assert keepers_s_min(monkeypatch, False) > 0.2  # [0.67]
+    # as recorded (E4 on the straight line, pursuit 8 % short of the full rate): the contact
+    assert keepers_s_min(monkeypatch, False, full_rate=False) < 0.2  # d_coll [0.145]
 
 
 # ---- loiter entries at the hand-back ------------------------------------------------------
