@@ -107,25 +107,15 @@ def acceptance_misses(sid: str, flight: Any) -> dict[str, str]:
 # their last heading while station keeping (core keep_arrived). Measured since d52e2ba, in
 # loops of the same flights: S1-px4 50 of 50, S4-px4 61 of 61, S4-ardupilot 124 of 126 (the
 # last 80 all), S6-px4 see below.
-# Known defect (issue 4, open): S6 in PX4 misses now and then. Its margin misses were host
-# pauses: the tick schedule waited 0.3 s for a projected vehicle clock (c_min 0.06 and 0.09
-# m in 2 of 73 runs; fixed in 15c57ff), then the simulator's catch-up after a pause, capped
-# in wall time, flew 0.1-0.25 s between two ticks at 3x (c_min 0.21-0.24 m in 4 of 250;
-# capped in flight time since b2be414). In 400 runs since: no margin miss; an aircraft in
-# late twice (15.2 s; 17.8 and 19.4 s, against 15 s; in those recorded before, uav3 circled
-# at 1 m/s west of row 1's left gap as E1's passage choice changed round the circle) and one
-# contact (uav1 with uav5 near the target, 0.18 m). On the final code of the next session
-# (E6's latched side, 0bb65ac) 249 of 250, one late (uav1, 15.8 s). uav1 touched uav5 near
-# the target 3 times in ~1000 runs over the variants of both sessions (0.14-0.18 m); in the
-# one recorded both were station keeping, and its replay shows E4's straight-line CPA,
-# between two aircraft circling their slots, turning the leader into uav1's circle; since
-# 2622916 E4 judges such a pair along their pursuit paths (tests/core/test_separation.py):
-# 349 of 350, one late (uav3, 22.7 s, the pocket orbit), no contact. Since E1 keeps a held
-# gap whose wall left its view (9f24cab: the longest pocket orbits), 209 of 210, one late
-# (uav3, 16.0 s, circling in front of row 1's left gap), no contact. A late
-# arrival is reported as an expected failure (XFAIL) after every other assertion has held;
-# a contact, or any other miss, fails the test.
-KNOWN_MISSES: dict[tuple[str, str], set[str]] = {("S6", "px4"): {"arrive_by"}}
+# S6 in PX4 was a known defect (issue 4) until 2026-12-13: an aircraft in late about once in
+# 60 to 400 flights (15.2 to 22.7 s against 15 s: uav3 circling the pocket west of row 1's
+# left gap, or a station keeper pushed off its slot), reported here as an expected failure.
+# Mended rule by rule (E1's passage hold and refinements, E4 judged along the pursuit paths,
+# E4 in trail, E5 pursuing at the full turn rate; docs/robustness.md): none of the last 810
+# S6-px4 flights, over the last three versions of the law, was late; S6-ardupilot 150 of 150
+# since its one orbit just outside r_goal was mended (bench/RESULTS.md).
+# A late arrival now fails the test like any other miss; offline, with the wire's noise,
+# 8 seeds of 2000 still have one (README, Figures).
 PARAMS = [
     pytest.param(
         sid,
@@ -145,8 +135,6 @@ async def test_paper_mission_meets_offline_acceptance(sid: str, flavour: str, fl
     m = flight.metrics
     assert m is not None
     misses = acceptance_misses(sid, flight)
-    # the known defect's figures are reported below, once everything else has held
-    known = {k: misses.pop(k) for k in KNOWN_MISSES.get((sid, flavour), set()) & set(misses)}
     assert not misses, misses
     # handed back: the service let go of every aircraft, and the simulator shows each one
     # flying by itself (loiter / hold; ArduPlane's DO_REPOSITION loiter is in GUIDED)
@@ -167,5 +155,3 @@ async def test_paper_mission_meets_offline_acceptance(sid: str, flavour: str, fl
     assert np.allclose(step[moving], v_ref * dt, rtol=1e-9, atol=1e-9), np.max(
         np.abs(step[moving] - v_ref * dt)
     )
-    if known:  # the known defect, after everything else was asserted (no contact)
-        pytest.xfail(f"issue 4: {sid}-{flavour} missed {known} (no contact)")
