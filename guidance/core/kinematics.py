@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -281,19 +281,21 @@ class TurnLead:
     of the loop's turn, piecewise linear between `knees`: with k of the m inner steps
     saturated (step dt, f = 1 - dt/tau, A_k = 1 - f^(m-k)) the loop turns
     k w dt + (e - k w dt) A_k for a step e, and e = w (tau + T - dt) turns the full w T.
-    Exact for the simulator's Euler loop; for a continuous loop (inner_dt None) m = 64
-    steps of decay exp(-dt/tau), exact at the knees.
+    Exact for the simulator's Euler loop at constant speed; for a continuous loop
+    (inner_dt None) m = 64 steps of decay exp(-dt/tau), exact at the knees.
     """
 
     lead_s: float  # T / gain: the linear regime, as setpoint_from_overload
     period_s: float  # T
-    knees: tuple[float, ...]  # delta_k = |n_psi| T / w where k + 1 steps start saturating
+    knees: tuple[float, ...]  # the largest |n_psi| T / w flown with k inner steps saturated
     sat_s: tuple[float, ...]  # k dt, k = 0..m-1
     inv_a: tuple[float, ...]  # 1 / A_k (k = 0 is never used: k >= 1 above the first knee)
-    _arrays: tuple[FloatArray, FloatArray, FloatArray]  # the three tuples, for `steps`
+    # the three tuples as arrays, for `steps` (not compared: == of arrays is not a bool)
+    _arrays: tuple[FloatArray, FloatArray, FloatArray] = field(compare=False, repr=False)
 
     @classmethod
     def build(cls, control_dt_s: float, tau_s: float, inner_dt_s: float | None = None) -> TurnLead:
+        """For control period T, loop time constant tau and the loop's step (None: continuous)."""
         gain = inner_loop_gain(control_dt_s, tau_s, inner_dt_s)
         if inner_dt_s is None:
             m = 64
