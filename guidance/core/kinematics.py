@@ -10,7 +10,9 @@ Commanding heading = psi + n_psi * T / (1 - r) therefore makes the heading chang
 period equal n_psi * T, as the spec's integration does; likewise for speed. Within the
 period the turn rate is front-loaded (not constant). Where the inner loop saturates, the
 linear step falls short, and at omega_lim no later tick can make it up: `TurnLead` inverts
-the saturated loop for the heading channel (the speed channel keeps the linear step).
+the saturated heading loop. The law flies it where it relies on the full rate, E5's pursuit
+of a slot (formation_law.fw_command); every other heading, and the speed, keep the linear
+step.
 """
 
 from __future__ import annotations

@@ -111,8 +111,8 @@ def acceptance_misses(sid: str, flight: Any) -> dict[str, str]:
 # 60 to 400 flights (15.2 to 22.7 s against 15 s: uav3 circling the pocket west of row 1's
 # left gap, or a station keeper pushed off its slot), reported here as an expected failure.
 # Mended rule by rule (E1's passage hold and refinements, E4 judged along the pursuit paths,
-# E4 in trail, E5 pursuing at the full turn rate; docs/robustness.md): none of the last 810
-# S6-px4 flights, over the last three versions of the law, was late; S6-ardupilot 150 of 150
+# E4 in trail, E5 pursuing at the full turn rate; docs/robustness.md): none of the last 910
+# S6-px4 flights, over the last three versions of the law, was late; S6-ardupilot 250 of 250
 # since its one orbit just outside r_goal was mended (bench/RESULTS.md).
 # A late arrival now fails the test like any other miss; offline, with the wire's noise,
 # 8 seeds of 2000 still have one (README, Figures).
