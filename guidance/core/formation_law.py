@@ -99,6 +99,7 @@ from guidance.core.kinematics import (
     Setpoint,
     TurnLead,
     inner_loop_gain,
+    saturate,
     turn_rate_limit,
     wrap,
     wrap_float,
@@ -325,9 +326,8 @@ def fw_command(
     v_eff = np.minimum(np.maximum(v, lim.v_min_m_s), lim.v_max_m_s)
     n_v = u[:, 0] * c + u[:, 1] * s
     n_psi = (u[:, 1] * c - u[:, 0] * s) / v_eff
-    n_v = np.minimum(np.maximum(n_v, -lim.a_t_max_m_s2), lim.a_t_max_m_s2)  # eq 18
-    w_lim = turn_rate_limit(v_eff, lim)
-    n_psi = np.minimum(np.maximum(n_psi, -w_lim), w_lim)
+    w_lim = turn_rate_limit(v_eff, lim)  # E5 and the heading step need it too
+    n_v, n_psi = saturate(n_v, n_psi, v_eff, lim, w_lim)
     heading: FloatArray | None = None
     if gamma_stopped:
         # (not while separating from another aircraft, E4 or inside eq 10's domain: flying
@@ -1295,9 +1295,9 @@ class GuidanceLaw:
         self.tau_speed_s = tau_speed_s
         self.inner_dt_s = inner_dt_s
         self.altitude_m = float(altitude_m)
-        self._heading_gain = inner_loop_gain(control_dt_s, tau_heading_s, inner_dt_s)
-        self._speed_gain = inner_loop_gain(control_dt_s, tau_speed_s, inner_dt_s)
+        # the setpoint leads (kinematics): the heading's with its saturated inverse
         self._turn = TurnLead.build(control_dt_s, tau_heading_s, inner_dt_s)
+        self._lead_v = control_dt_s / inner_loop_gain(control_dt_s, tau_speed_s, inner_dt_s)
         self._window = esc.window_ticks(params.t_w_s, control_dt_s)
         self._lambda_tick = esc.lambda_per_tick(params.lambda_literal_m, control_dt_s)
         self._persist = esc.persist_ticks(params.literal_persist_steps, control_dt_s)
@@ -1861,7 +1861,7 @@ class GuidanceLaw:
                         v_eff = np.minimum(np.maximum(v, lim.v_min_m_s), lim.v_max_m_s)
                         miss = sep.pursuit_miss(
                             q, psi, v_eff, goals, turn_rate_limit(v_eff, lim), ii[kb], jj[kb],
-                            self.control_dt_s / self._heading_gain, prm.sep_horizon_s,
+                            self._turn.lead_s, prm.sep_horizon_s,
                             self.control_dt_s,
                         )  # fmt: skip
                         acc[kb[miss >= prm.sep_d_m]] = 0.0
@@ -1920,7 +1920,7 @@ class GuidanceLaw:
                 prm.r_goal_m if ltm_apf and prm.capture_r_m > 0.0 else 0.0,
                 lim,
                 self._turn,
-                self.control_dt_s / self._speed_gain,
+                self._lead_v,
             )
             if trail_cap is not None:
                 speed = np.minimum(speed, trail_cap)

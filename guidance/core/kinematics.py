@@ -224,11 +224,18 @@ def min_turn_radius(v: FloatArray | float, n_max_m_s2: float) -> FloatArray:
 
 
 def saturate(
-    n_v: FloatArray, n_psi: FloatArray, v: FloatArray, limits: Limits
+    n_v: FloatArray,
+    n_psi: FloatArray,
+    v: FloatArray,
+    limits: Limits,
+    w_lim: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
-    """Eq 18: |n_v| <= a_t,max, |n_psi| <= omega_lim(v) (v_min <= v <= v_max: the speed clip)."""
+    """Eq 18: |n_v| <= a_t,max, |n_psi| <= omega_lim(v) (v_min <= v <= v_max: the speed clip).
+
+    `w_lim` = turn_rate_limit(v) when the caller has it already.
+    """
     n_v = np.minimum(np.maximum(n_v, -limits.a_t_max_m_s2), limits.a_t_max_m_s2)
-    w = turn_rate_limit(v, limits)
+    w = turn_rate_limit(v, limits) if w_lim is None else w_lim
     return n_v, np.minimum(np.maximum(n_psi, -w), w)
 
 
